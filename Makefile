@@ -1,0 +1,57 @@
+# landsafe: `make` runs the whole pipeline on the small recipe, `make test` the suite.
+# Both create .venv and install everything (Mitsuba, drjit and the LLVM library
+# drjit needs on the CPU come from PyPI wheels); nothing but Python 3.11+ is needed.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.landsafe-installed
+OUT    ?= build
+RECIPE ?= small
+WORKERS ?= 2
+DATASET := $(OUT)/datasets/$(RECIPE)
+MODEL   := $(OUT)/models/$(RECIPE).json
+RESULTS := $(OUT)/results/$(RECIPE)
+
+.PHONY: all setup dataset train evaluate report preview bench test lint clean
+
+all: report
+	@$(BIN)/landsafe report $(RESULTS) --print-table
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' || \
+		{ echo "landsafe needs Python 3.11 or newer ($(PYTHON) is older)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+preview: $(STAMP)
+	$(BIN)/landsafe terrain preview --seed 1 --out $(OUT)/preview/terrain-seed1.png
+
+dataset: $(STAMP)
+	$(BIN)/landsafe dataset build $(RECIPE) --out $(DATASET) --workers $(WORKERS)
+
+train: dataset
+	$(BIN)/landsafe train $(DATASET) --out $(MODEL)
+
+evaluate: train
+	$(BIN)/landsafe evaluate $(DATASET) --model $(MODEL) --out $(RESULTS)
+
+report: evaluate
+	$(BIN)/landsafe report $(RESULTS)
+
+bench: $(STAMP)
+	$(BIN)/landsafe bench --out $(OUT)/bench.json
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+clean:
+	rm -rf $(OUT)

@@ -1,0 +1,1 @@
+"""landsafe.fusion."""
