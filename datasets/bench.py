@@ -22,6 +22,7 @@ BENCH_MODULES = (
     "landsafe.terrain.bench",
     "landsafe.render.bench",
     "landsafe.fusion.bench",
+    "landsafe.fusion.features_bench",
     "landsafe.datasets.dataset_bench",
 )
 
@@ -37,12 +38,14 @@ def _machine() -> dict:
 
 
 def run_benchmarks(only: list[str] | None = None, out: Path | None = None) -> dict:
-    from landsafe.datasets.io import atomic_write_text
     from rich.progress import Progress
+
+    from landsafe.datasets.io import atomic_write_text
 
     suites = {}
     for modname in BENCH_MODULES:
         stage = modname.split(".")[1]
+        suite = modname.rsplit(".", 1)[1]
         if only and stage not in only:
             continue
         try:
@@ -51,7 +54,8 @@ def run_benchmarks(only: list[str] | None = None, out: Path | None = None) -> di
             if exc.name != modname:
                 raise
             continue
-        suites[stage] = mod.BENCHMARKS
+        suites.setdefault(stage, {}).update(
+            {(f"{suite}.{k}" if suite != "bench" else k): v for k, v in mod.BENCHMARKS.items()})
     results: dict = {"machine": _machine(), "results": {}}
     total = sum(len(b) for b in suites.values())
     with Progress() as progress:
@@ -86,5 +90,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bench", help="run the benchmarks and write JSON",
                        description=__doc__.splitlines()[0])
     p.add_argument("--out", default="build/bench.json", help="JSON file to write")
-    p.add_argument("--only", default="", help="comma-separated stages: terrain,render,fusion,datasets")
+    p.add_argument("--only", default="",
+                   help="comma-separated stages: terrain,render,fusion,datasets")
     p.set_defaults(func=_cmd)
