@@ -1,1 +1,39 @@
-"""landsafe.terrain."""
+"""landsafe.terrain: seeded procedural terrains, hazard catalogues and ground truth.
+
+>>> from landsafe.terrain import Terrain, TerrainSpec
+>>> t = Terrain(TerrainSpec(), seed=1)
+>>> z = t.height(x, y)            # any shape, metres, terrain frame (x east, y north)
+>>> t.catalogue.rocks[0].height   # metres above the local ground
+"""
+
+from landsafe.terrain.analytic import AnalyticTerrain, flat, tilted
+from landsafe.terrain.catalogue import Catalogue, Crater, Hill, Ridge, Rock
+from landsafe.terrain.spec import (
+    CraterSpec,
+    HillsSpec,
+    NoiseSpec,
+    RidgeSpec,
+    RockSpec,
+    TerrainSpec,
+    load_spec,
+)
+from landsafe.terrain.terrain import Terrain
+
+__all__ = [
+    "AnalyticTerrain",
+    "Catalogue",
+    "Crater",
+    "CraterSpec",
+    "Hill",
+    "HillsSpec",
+    "NoiseSpec",
+    "Ridge",
+    "RidgeSpec",
+    "Rock",
+    "RockSpec",
+    "Terrain",
+    "TerrainSpec",
+    "flat",
+    "load_spec",
+    "tilted",
+]

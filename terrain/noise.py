@@ -1,0 +1,211 @@
+"""Seeded 2-D gradient noise and fractional Brownian motion (fBm).
+
+Gradient (Perlin-like) noise on the integer lattice: every lattice node
+``(i, j)`` gets one of 16 unit gradients chosen by an integer hash of
+``(i, j, seed)``; the value at a point is the quintic-faded bilinear blend of
+the four corner dot products ``g . (p - node)``. It is zero at lattice nodes,
+continuous with continuous first derivatives, and roughly in [-0.7, 0.7].
+
+Every octave is a pure function of the point coordinates and the seed, so a
+point gets the same value whatever array or grid it is evaluated in. The
+octave wavelengths come from the spec (``max_wavelength_m / 2**i`` down to
+``min_wavelength_m``), never from the sampling grid.
+
+Two evaluation paths give the same numbers (to rounding, ~1e-12 m):
+
+* :func:`gradient_noise` works on any points;
+* :func:`gradient_noise_grid` works on an axis-aligned grid given by its 1-D
+  ``x`` (columns) and ``y`` (rows) coordinates and is separable: the lattice
+  gradients are hashed once per lattice node and blended per row, which makes
+  octaves coarser than the grid spacing cost a few operations per point.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["gradient_noise", "gradient_noise_grid", "fbm", "fbm_grid", "octave_plan"]
+
+_ANGLES = np.arange(16) * (2.0 * np.pi / 16.0) + np.pi / 16.0
+_GX = np.cos(_ANGLES)
+_GY = np.sin(_ANGLES)
+_PX = np.uint64(0x9E3779B97F4A7C15)
+_PY = np.uint64(0xC2B2AE3D27D4EB4F)
+_MIX1 = np.uint64(0xD6E8FEB86659FD93)
+_MIX2 = np.uint64(0xFF51AFD7ED558CCD)
+_S29 = np.uint64(29)
+_S32 = np.uint64(32)
+_S60 = np.uint64(60)
+_CHUNK = 16384  # points per block: keeps temporaries in cache
+
+
+def _seed64(seed: int) -> np.uint64:
+    return np.uint64(int(seed) & 0xFFFFFFFFFFFFFFFF)
+
+
+def _gradient_index(i: np.ndarray, j: np.ndarray, seed: np.uint64) -> np.ndarray:
+    """Index (0..15) of the gradient at integer lattice nodes ``(i, j)`` (int64)."""
+    with np.errstate(over="ignore"):
+        h = (i.view(np.uint64) * _PX) ^ (j.view(np.uint64) * _PY) ^ seed
+        h ^= h >> _S32
+        h *= _MIX1
+        h ^= h >> _S29
+        h *= _MIX2
+    return (h >> _S60).astype(np.intp)
+
+
+def _fade(t: np.ndarray) -> np.ndarray:
+    return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+
+
+def _noise_block(x: np.ndarray, y: np.ndarray, seed: np.uint64) -> np.ndarray:
+    xf = np.floor(x)
+    yf = np.floor(y)
+    fx = x - xf
+    fy = y - yf
+    ix = xf.astype(np.int64)
+    iy = yf.astype(np.int64)
+    ix1 = ix + 1
+    iy1 = iy + 1
+    fx1 = fx - 1.0
+    fy1 = fy - 1.0
+    k = _gradient_index(ix, iy, seed)
+    n00 = _GX[k] * fx + _GY[k] * fy
+    k = _gradient_index(ix1, iy, seed)
+    n10 = _GX[k] * fx1 + _GY[k] * fy
+    k = _gradient_index(ix, iy1, seed)
+    n01 = _GX[k] * fx + _GY[k] * fy1
+    k = _gradient_index(ix1, iy1, seed)
+    n11 = _GX[k] * fx1 + _GY[k] * fy1
+    u = _fade(fx)
+    v = _fade(fy)
+    a = (1.0 - u) * n00 + u * n10
+    b = (1.0 - u) * n01 + u * n11
+    return (1.0 - v) * a + v * b
+
+
+def gradient_noise(x, y, *, seed: int = 0) -> np.ndarray:
+    """Gradient noise at points ``(x, y)`` in lattice units.
+
+    Parameters
+    ----------
+    x, y : array_like
+        Coordinates in lattice units (one lattice cell = 1), broadcastable.
+    seed : int
+        Selects the gradient field.
+
+    Returns
+    -------
+    ndarray of float64, the broadcast shape of ``x`` and ``y``.
+    """
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+    shape = x.shape
+    xr = x.ravel()
+    yr = y.ravel()
+    out = np.empty(xr.size, dtype=np.float64)
+    s = _seed64(seed)
+    for a in range(0, xr.size, _CHUNK):
+        out[a:a + _CHUNK] = _noise_block(xr[a:a + _CHUNK], yr[a:a + _CHUNK], s)
+    return out.reshape(shape)
+
+
+def gradient_noise_grid(xs, ys, *, seed: int = 0) -> np.ndarray:
+    """Gradient noise on the grid ``ys[:, None] x xs[None, :]`` (lattice units).
+
+    Same values as ``gradient_noise(xs[None, :], ys[:, None])`` (to rounding).
+
+    Parameters
+    ----------
+    xs : array_like, shape (nx,)
+        Column coordinates in lattice units.
+    ys : array_like, shape (ny,)
+        Row coordinates in lattice units.
+
+    Returns
+    -------
+    ndarray of float64, shape (ny, nx).
+    """
+    xs = np.asarray(xs, dtype=np.float64).ravel()
+    ys = np.asarray(ys, dtype=np.float64).ravel()
+    s = _seed64(seed)
+    xf = np.floor(xs)
+    yf = np.floor(ys)
+    fx = xs - xf
+    fy = ys - yf
+    ix = xf.astype(np.int64)
+    iy = yf.astype(np.int64)
+    i0, j0 = ix.min(), iy.min()
+    ni = int(ix.max() - i0) + 2
+    nj = int(iy.max() - j0) + 2
+    k = _gradient_index(np.arange(i0, i0 + ni, dtype=np.int64)[None, :],
+                        np.arange(j0, j0 + nj, dtype=np.int64)[:, None], s)
+    gx = _GX[k]  # (nj, ni) gradients of the lattice nodes the grid touches
+    gy = _GY[k]
+    u = _fade(fx)
+    v = _fade(fy)
+    ic = ix - i0
+    # Per lattice row: x-blend of the two corner columns (see module docstring).
+    ha = gx[:, ic] * ((1.0 - u) * fx) + gx[:, ic + 1] * (u * (fx - 1.0))
+    hb = gy[:, ic] * (1.0 - u) + gy[:, ic + 1] * u
+    jr = iy - j0
+    w0 = (1.0 - v)[:, None]
+    w1 = v[:, None]
+    out = np.empty((ys.size, xs.size), dtype=np.float64)
+    rows = max(1, _CHUNK // max(1, xs.size))
+    for a in range(0, ys.size, rows):
+        sl = slice(a, a + rows)
+        j = jr[sl]
+        o = out[sl]
+        np.multiply(w0[sl], ha[j], out=o)
+        o += (w0[sl] * fy[sl, None]) * hb[j]
+        o += w1[sl] * ha[j + 1]
+        o += (w1[sl] * (fy[sl, None] - 1.0)) * hb[j + 1]
+    return out
+
+
+def octave_plan(*, amplitude_m: float, hurst: float, max_wavelength_m: float,
+                min_wavelength_m: float, seed: int) -> list[tuple[float, float, float, float, int]]:
+    """Octaves of the fBm: ``(wavelength_m, amplitude_m, offset_x, offset_y, seed)``.
+
+    Wavelengths are ``max_wavelength_m / 2**i`` for every ``i`` with a
+    wavelength >= ``min_wavelength_m``; amplitudes follow
+    ``amplitude_m * (wavelength / max_wavelength) ** hurst``. Depends only on the
+    spec and seed, never on where the terrain is sampled.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0xF8]))
+    plan = []
+    lam = float(max_wavelength_m)
+    while lam >= min_wavelength_m * (1 - 1e-12):
+        ox, oy = rng.uniform(0.0, 1024.0, size=2)
+        plan.append((lam, amplitude_m * (lam / max_wavelength_m) ** hurst, float(ox), float(oy),
+                     int(rng.integers(0, 2**63))))
+        lam /= 2.0
+    return plan
+
+
+def fbm(x, y, plan) -> np.ndarray:
+    """Sum of the octaves in ``plan`` (see :func:`octave_plan`) at points (metres)."""
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+    out = np.zeros(x.shape, dtype=np.float64)
+    for lam, amp, ox, oy, s in plan:
+        out += amp * gradient_noise(x / lam + ox, y / lam + oy, seed=s)
+    return out
+
+
+def fbm_grid(xs, ys, plan) -> np.ndarray:
+    """:func:`fbm` on the grid ``ys[:, None] x xs[None, :]``; shape (ny, nx).
+
+    Octaves whose lattice is finer than the grid fall back to the point path.
+    """
+    xs = np.asarray(xs, dtype=np.float64).ravel()
+    ys = np.asarray(ys, dtype=np.float64).ravel()
+    out = np.zeros((ys.size, xs.size), dtype=np.float64)
+    span_x = float(xs.max() - xs.min()) if xs.size else 0.0
+    span_y = float(ys.max() - ys.min()) if ys.size else 0.0
+    for lam, amp, ox, oy, s in plan:
+        lattice_cells = (span_x / lam + 2) * (span_y / lam + 2)
+        if lattice_cells <= 0.3 * out.size:
+            out += amp * gradient_noise_grid(xs / lam + ox, ys / lam + oy, seed=s)
+        else:
+            out += amp * gradient_noise(xs[None, :] / lam + ox, ys[:, None] / lam + oy, seed=s)
+    return out
