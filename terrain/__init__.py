@@ -18,22 +18,27 @@ from landsafe.terrain.spec import (
     load_spec,
 )
 from landsafe.terrain.terrain import Terrain
+from landsafe.terrain.truth import GroundTruth, LanderSpec, SafetyGrid, ground_truth
 
 __all__ = [
     "AnalyticTerrain",
     "Catalogue",
     "Crater",
+    "GroundTruth",
     "CraterSpec",
     "Hill",
     "HillsSpec",
+    "LanderSpec",
     "NoiseSpec",
     "Ridge",
     "RidgeSpec",
     "Rock",
     "RockSpec",
+    "SafetyGrid",
     "Terrain",
     "TerrainSpec",
     "flat",
+    "ground_truth",
     "load_spec",
     "tilted",
 ]

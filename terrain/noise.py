@@ -134,20 +134,21 @@ def gradient_noise_grid(xs, ys, *, seed: int = 0) -> np.ndarray:
     fy = ys - yf
     ix = xf.astype(np.int64)
     iy = yf.astype(np.int64)
-    i0, j0 = ix.min(), iy.min()
-    ni = int(ix.max() - i0) + 2
-    nj = int(iy.max() - j0) + 2
-    k = _gradient_index(np.arange(i0, i0 + ni, dtype=np.int64)[None, :],
-                        np.arange(j0, j0 + nj, dtype=np.int64)[:, None], s)
-    gx = _GX[k]  # (nj, ni) gradients of the lattice nodes the grid touches
+    # Only the lattice nodes the grid touches (columns ix, ix+1; rows iy, iy+1).
+    ux = np.unique(np.concatenate([ix, ix + 1]))
+    uy = np.unique(np.concatenate([iy, iy + 1]))
+    k = _gradient_index(ux[None, :], uy[:, None], s)
+    gx = _GX[k]  # (len(uy), len(ux))
     gy = _GY[k]
     u = _fade(fx)
     v = _fade(fy)
-    ic = ix - i0
+    c0 = np.searchsorted(ux, ix)
+    c1 = np.searchsorted(ux, ix + 1)
     # Per lattice row: x-blend of the two corner columns (see module docstring).
-    ha = gx[:, ic] * ((1.0 - u) * fx) + gx[:, ic + 1] * (u * (fx - 1.0))
-    hb = gy[:, ic] * (1.0 - u) + gy[:, ic + 1] * u
-    jr = iy - j0
+    ha = gx[:, c0] * ((1.0 - u) * fx) + gx[:, c1] * (u * (fx - 1.0))
+    hb = gy[:, c0] * (1.0 - u) + gy[:, c1] * u
+    jr = np.searchsorted(uy, iy)
+    jr1 = np.searchsorted(uy, iy + 1)
     w0 = (1.0 - v)[:, None]
     w1 = v[:, None]
     out = np.empty((ys.size, xs.size), dtype=np.float64)
@@ -155,11 +156,12 @@ def gradient_noise_grid(xs, ys, *, seed: int = 0) -> np.ndarray:
     for a in range(0, ys.size, rows):
         sl = slice(a, a + rows)
         j = jr[sl]
+        j1 = jr1[sl]
         o = out[sl]
         np.multiply(w0[sl], ha[j], out=o)
         o += (w0[sl] * fy[sl, None]) * hb[j]
-        o += w1[sl] * ha[j + 1]
-        o += (w1[sl] * (fy[sl, None] - 1.0)) * hb[j + 1]
+        o += w1[sl] * ha[j1]
+        o += (w1[sl] * (fy[sl, None] - 1.0)) * hb[j1]
     return out
 
 
@@ -200,12 +202,13 @@ def fbm_grid(xs, ys, plan) -> np.ndarray:
     xs = np.asarray(xs, dtype=np.float64).ravel()
     ys = np.asarray(ys, dtype=np.float64).ravel()
     out = np.zeros((ys.size, xs.size), dtype=np.float64)
-    span_x = float(xs.max() - xs.min()) if xs.size else 0.0
-    span_y = float(ys.max() - ys.min()) if ys.size else 0.0
     for lam, amp, ox, oy, s in plan:
-        lattice_cells = (span_x / lam + 2) * (span_y / lam + 2)
-        if lattice_cells <= 0.3 * out.size:
-            out += amp * gradient_noise_grid(xs / lam + ox, ys / lam + oy, seed=s)
+        gx = xs / lam + ox
+        gy = ys / lam + oy
+        # Lattice nodes touched (upper bound: distinct cells x 2 per axis).
+        nodes = (np.unique(np.floor(gx)).size + 1) * (np.unique(np.floor(gy)).size + 1)
+        if nodes <= 0.3 * out.size:
+            out += amp * gradient_noise_grid(gx, gy, seed=s)
         else:
-            out += amp * gradient_noise(xs[None, :] / lam + ox, ys[:, None] / lam + oy, seed=s)
+            out += amp * gradient_noise(gx[None, :], gy[:, None], seed=s)
     return out
