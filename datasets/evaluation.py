@@ -20,8 +20,10 @@ Outputs in ``RESULTS/``:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import time
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -31,6 +33,7 @@ import numpy as np
 
 from landsafe.datasets import metrics as M
 from landsafe.datasets.io import atomic_path, atomic_write_text
+from landsafe.terrain.config import LandsafeError
 
 __all__ = [
     "ENGINES",
@@ -47,6 +50,10 @@ __all__ = [
     "save_frame",
     "load_frame",
     "write_metrics",
+    "perturb_observation",
+    "grid_geometry",
+    "registration_error",
+    "evaluate",
 ]
 
 SINGLE_ENGINES = ("fuzzy", "bayes", "evidential")
@@ -359,3 +366,534 @@ def write_metrics(out_dir: str | Path, metrics: dict) -> Path:
     atomic_write_text(path, json.dumps(json_safe(metrics), indent=1, allow_nan=False))
     return path
 
+
+
+# --------------------------------------------------------------------------- sensor faults
+#: Observation attributes of each sensor (the arrays a fault acts on).
+SENSOR_ARRAYS = {"radar": ("radar_range",), "camera": ("camera",),
+                 "lidar": ("lidar_range", "lidar_intensity")}
+DEGRADE_NOISE_FACTOR = 5.0
+DEGRADE_DROPOUT = 0.2
+
+
+def noise_sigma(a: np.ndarray) -> float:
+    """Robust white-noise level of a 2-D array from its second differences along rows.
+
+    ``d = x[i, j-1] - 2 x[i, j] + x[i, j+1]`` has variance ``6 sigma^2`` for white
+    noise; sigma = 1.4826 MAD(d) / sqrt(6). Smooth signal (terrain) adds little.
+    """
+    a = np.asarray(a, dtype=float)
+    if a.ndim != 2 or a.shape[1] < 3:
+        return 0.0
+    d = a[:, :-2] - 2 * a[:, 1:-1] + a[:, 2:]
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(6.0))
+
+
+def perturb_observation(obs, sensor: str, mode: str, rng: np.random.Generator):
+    """A copy of ``obs`` with ``sensor`` failed or degraded (the onboard meta unchanged).
+
+    * ``failed``: every array of the sensor is NaN (the sensor is on but returns
+      nothing, so the frame meta still lists it as active).
+    * ``degraded``: white Gaussian noise added so the total noise is
+      ``DEGRADE_NOISE_FACTOR`` (5) times the sensor's own level
+      (std ``sqrt(5^2 - 1) sigma``, sigma from :func:`noise_sigma` of the frame) and
+      ``DEGRADE_DROPOUT`` (20 %) of its pixels set to NaN.
+
+    The camera's raw counts are dropped (None) in both modes so that the float
+    image is the camera data.
+
+    Returns
+    -------
+    (observation, info) : info records the sigma and dropout used per array.
+    """
+    if sensor not in SENSOR_ARRAYS:
+        raise ValueError(f"sensor = {sensor!r}: expected one of {', '.join(SENSOR_ARRAYS)}")
+    if mode not in ("failed", "degraded"):
+        raise ValueError(f"mode = {mode!r}: expected failed or degraded")
+    changes, info = {}, {}
+    drop = None
+    for attr in SENSOR_ARRAYS[sensor]:
+        a = getattr(obs, attr, None)
+        if a is None:
+            continue
+        a = np.asarray(a, dtype=np.float32)
+        if mode == "failed":
+            changes[attr] = np.full(a.shape, np.nan, np.float32)
+            continue
+        sigma = noise_sigma(a)
+        extra = math.sqrt(DEGRADE_NOISE_FACTOR**2 - 1.0) * sigma
+        b = a + rng.normal(0.0, extra, a.shape).astype(np.float32) if extra > 0 else a.copy()
+        if attr == "camera":
+            b = np.clip(b, 0, None)
+        if drop is None or drop.shape != a.shape:  # the same pixels drop in every array
+            drop = rng.random(a.shape) < DEGRADE_DROPOUT
+        b[drop] = np.nan
+        changes[attr] = b.astype(np.float32)
+        info[attr] = {"sigma": sigma, "added_sigma": extra, "dropout": float(drop.mean())}
+    if sensor == "camera" and hasattr(obs, "camera_counts"):
+        changes["camera_counts"] = None
+    if dataclasses.is_dataclass(obs) and not isinstance(obs, type):
+        return dataclasses.replace(obs, **changes), info
+    import copy
+
+    new = copy.copy(obs)
+    for k, v in changes.items():
+        setattr(new, k, v)
+    return new, info
+
+
+# --------------------------------------------------------------------------- helpers
+def grid_geometry(grid) -> tuple[float, float, float, int, int]:
+    """``(x0, y0, cell, nx, ny)`` of a SafetyGrid or its dict."""
+    g = grid if isinstance(grid, Mapping) else vars(grid) if hasattr(grid, "__dict__") else {}
+    get = (lambda k: g[k]) if g else (lambda k: getattr(grid, k))
+    return float(get("x0")), float(get("y0")), float(get("cell")), int(get("nx")), int(get("ny"))
+
+
+def _extent(grid):
+    x0, y0, cell, nx, ny = grid_geometry(grid)
+    return (x0, x0 + nx * cell, y0, y0 + ny * cell)
+
+
+def _truth_points(truth, sensor):
+    t = truth.get(sensor) if isinstance(truth, Mapping) else None
+    if not isinstance(t, Mapping):
+        return None
+    for key in ("points", "xyz", "true_xyz"):
+        if t.get(key) is not None:
+            return np.asarray(t[key], dtype=float)
+    return None
+
+
+def registration_error(obs, meta: Mapping, truth: Mapping) -> dict:
+    """Ground error of registering each sensor's pixels with the navigation pose.
+
+    Radar and lidar pixels are placed at their measured range along their ray
+    from ``meta["nav_pose"]`` (what the onboard registration does); camera pixels
+    where their navigation ray meets the horizontal plane through the pixel's true
+    ground point (the best surface the onboard estimate could give), so the
+    camera number is the part of the error due to the pose alone. The error is
+    the horizontal distance to the true point (metres).
+
+    Returns
+    -------
+    {sensor: {"median_m", "p95_m", "n"}} for sensors with truth points.
+    """
+    from landsafe.render.geometry import pixel_directions, rays_world
+
+    pose = np.asarray(meta["nav_pose"], dtype=float)
+    out = {}
+    for sensor, attr in (("radar", "radar_range"), ("lidar", "lidar_range"),
+                         ("camera", "camera")):
+        true = _truth_points(truth, sensor)
+        spec = (meta.get("sensors") or {}).get(sensor) or {}
+        arr = getattr(obs, attr, None)
+        if true is None or arr is None or "fov_deg" not in spec:
+            continue
+        shape = np.shape(arr)
+        if true.shape[:2] != shape:
+            continue
+        o, d = rays_world(pose, pixel_directions(shape, float(spec["fov_deg"])))
+        if sensor == "camera":
+            with np.errstate(invalid="ignore", divide="ignore"):
+                t = (true[..., 2] - o[2]) / d[..., 2]
+            valid = np.isfinite(np.asarray(arr, float)) & np.isfinite(t)
+        else:
+            t = np.asarray(arr, dtype=float)
+            valid = np.isfinite(t)
+        valid &= np.isfinite(true).all(axis=-1)
+        if not valid.any():
+            continue
+        p = o + t[..., None] * d
+        err = np.hypot(*(p[..., :2] - true[..., :2])[valid].T)
+        out[sensor] = {"median_m": float(np.median(err)),
+                       "p95_m": float(np.percentile(err, 95)), "n": int(err.size)}
+    return out
+
+
+def _detector_quality(sample, obs, meta, grid, features) -> dict | None:
+    """Crater / rock detector scores of one frame via landsafe.fusion.detector_quality."""
+    try:
+        from landsafe.fusion import detector_quality
+    except (ImportError, AttributeError):
+        return None
+    try:
+        catalogue = sample.meta.get("catalogue")
+        if catalogue is None:
+            from landsafe.datasets.reader import open_dataset
+
+            catalogue = open_dataset(sample.root).catalogue(sample.terrain)
+        return detector_quality(obs, meta, catalogue, grid=grid, truth=sample.truth)
+    except Exception as exc:  # reported, not fatal: the detectors are scored elsewhere too
+        return {"error": f"{type(exc).__name__}: {exc}"}
+
+
+def _merge_detector(acc: dict, q: Mapping | None, tier: int) -> None:
+    if not q or "error" in q:
+        if q:
+            acc.setdefault("errors", []).append(q["error"])
+        return
+    for det, vals in q.items():
+        if not isinstance(vals, Mapping):
+            continue
+        d = acc.setdefault(det, {}).setdefault(str(tier), defaultdict(list))
+        for k, v in vals.items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                d[k].append(float(v))
+
+
+def _summarise_detector(acc: dict) -> dict:
+    out = {}
+    for det, by_tier in acc.items():
+        if det == "errors":
+            out["errors"] = sorted(set(by_tier))[:5]
+            continue
+        out[det] = {}
+        for tier, vals in by_tier.items():
+            out[det][tier] = {k: float(np.nanmean(v)) for k, v in vals.items()}
+            out[det][tier]["n_frames"] = max(len(v) for v in vals.values())
+    return out
+
+
+def _balance(f: FrameResult) -> float:
+    y = f.safe[f.observed]
+    return float(min(y.mean(), 1 - y.mean())) if y.size else 0.0
+
+
+def _representatives(frames: list[FrameResult], groups: Mapping[str, str]) -> dict:
+    """One frame per tier, all from the descent that covers the most tiers best."""
+    by_group: dict = defaultdict(lambda: defaultdict(list))
+    for f in frames:
+        by_group[groups.get(f.sample, "")][f.tier].append(f)
+    best_group = max(by_group, key=lambda g: (len(by_group[g]), sum(
+        max(_balance(f) for f in fs) for fs in by_group[g].values())))
+    reps = {t: max(fs, key=_balance) for t, fs in by_group[best_group].items()}
+    for tier in TIERS:  # tiers the chosen descent lacks: the best frame from anywhere
+        cands = [f for f in frames if f.tier == tier]
+        if tier not in reps and cands:
+            reps[tier] = max(cands, key=_balance)
+    return dict(sorted(reps.items()))
+
+
+def _terrain_of(sample):
+    """Rebuild the procedural terrain of a sample from its recorded spec and seed."""
+    try:
+        from landsafe.terrain import Terrain, TerrainSpec
+
+        spec = sample.meta.get("terrain_spec")
+        seed = sample.meta["seeds"]["terrain"]["seed"]
+        if not spec:
+            return None
+        mk = getattr(TerrainSpec, "from_mapping", None)
+        ts = mk(spec) if mk else TerrainSpec(**spec)
+        return Terrain(ts, seed=seed)
+    except Exception:
+        return None
+
+
+def _heights(terrain, extent, n: int = 129) -> np.ndarray:
+    x0, x1, y0, y1 = extent
+    X, Y = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, n))
+    return np.asarray(terrain.height(X, Y), dtype=float)
+
+
+def _sun_dir(meta) -> np.ndarray:
+    sun = meta.get("sun") or {}
+    if sun.get("direction") is not None:
+        return np.asarray(sun["direction"], float)
+    el, az = math.radians(sun.get("elevation_deg", 30)), math.radians(sun.get("azimuth_deg", 135))
+    return np.array([math.sin(az) * math.cos(el), math.cos(az) * math.cos(el), math.sin(el)])
+
+
+def _make_figures(out_dir: Path, frames, reps, samples, features, progress) -> tuple[dict, dict]:
+    from landsafe.datasets import figures as Fg
+
+    figdir = out_dir / "figures"
+    figs, caps = {}, {}
+    n_steps = 3 + len(SINGLE_ENGINES) + 1 + 3
+    task = progress.add_task("figures", total=n_steps)
+    views, terrain_img = {}, None
+    terrains = {}
+    for tier, f in reps.items():
+        s = samples[f.sample]
+        terrain = terrains.setdefault(s.meta.get("terrain"), _terrain_of(s))
+        if terrain is not None:
+            ext = _extent(s.grid)
+            try:
+                views[tier] = Fg.render_terrain_view(_heights(terrain, ext), ext,
+                                                     _sun_dir(s.observation.meta))
+            except Exception:  # a figure without relief is still a figure
+                views[tier] = None
+        progress.advance(task)
+    # Figure 1: terrain + features per tier
+    tiers = {}
+    for tier, f in reps.items():
+        s = samples[f.sample]
+        tiers[tier] = {"features": features.get(f.sample, {}), "extent": _extent(s.grid)}
+    big = max(reps.values(), key=lambda f: _extent(samples[f.sample].grid)[1]
+              - _extent(samples[f.sample].grid)[0])
+    bs = samples[big.sample]
+    terrain = terrains.get(bs.meta.get("terrain"))
+    if terrain is not None:
+        ext = _extent(bs.grid)
+        try:
+            nadir = Fg.render_terrain_view(_heights(terrain, ext, 193), ext,
+                                           _sun_dir(bs.observation.meta), view="nadir",
+                                           size=(360, 360))
+            terrain_img = np.clip(0.15 + 0.85 * nadir.shade, 0, 1)
+        except Exception:
+            terrain_img = None
+    if terrain_img is None:
+        terrain_img = np.zeros((2, 2))
+        ext = _extent(bs.grid)
+    catalogue = []
+    try:
+        from landsafe.datasets.reader import open_dataset
+
+        cat = open_dataset(bs.root).catalogue(bs.terrain)
+        for kind in ("craters", "rocks"):
+            for h in cat.get(kind, []):
+                if isinstance(h, Mapping):
+                    catalogue.append({"x": h["x"], "y": h["y"], "diameter": h["diameter"]})
+                else:  # stored as a row of numbers: x, y, diameter, ...
+                    catalogue.append({"x": h[0], "y": h[1], "diameter": h[2]})
+    except Exception:
+        catalogue = []
+    figs["figure1_features"] = Fg.figure_features(
+        figdir / "figure1_features.png", terrain_image=terrain_img, terrain_extent=ext,
+        tiers=tiers, catalogue=catalogue)
+    caps["figure1_features"] = ("Figure 1 style: the terrain (Mitsuba render of the tier-1 "
+                                "window, boxes = each tier's safety grid) and the features "
+                                "extracted at each tier, registered on the terrain frame; red "
+                                "circles = catalogued craters and rocks.")
+    progress.advance(task)
+    for k, engine in enumerate(SINGLE_ENGINES, start=3):
+        panels = {t: {"scores": f.scores[engine], "safe": f.safe, "observed": f.observed,
+                      "view": views.get(t), "extent": _extent(samples[f.sample].grid),
+                      "label": f"{f.sample}"} for t, f in reps.items()}
+        name = f"figure{k}_{engine}"
+        figs[name] = Fg.figure_engine_maps(figdir / f"{name}.png", engine=engine, panels=panels)
+        caps[name] = (f"Figure {k} style: {engine} safety per tier draped over the terrain "
+                      "rendered in Mitsuba (red highly unsafe, orange moderately unsafe, "
+                      "yellow moderately safe, green highly safe), ground truth below.")
+        progress.advance(task)
+    t6 = 1 if 1 in reps else min(reps)
+    f6 = reps[t6]
+    figs["figure6_decision_fusion"] = Fg.figure_decision_fusion(
+        figdir / "figure6_decision_fusion.png", scores=f6.scores, safe=f6.safe,
+        observed=f6.observed, view=views.get(t6), extent=_extent(samples[f6.sample].grid),
+        label=f"(tier {t6}, {f6.sample})")
+    caps["figure6_decision_fusion"] = (f"Figure 6 style: min, max, average and learned "
+                                       f"decision fusion for one tier-{t6} frame.")
+    progress.advance(task)
+    cells = {}
+    for tier in TIERS:
+        fr = [f for f in frames if f.tier == tier]
+        if not fr:
+            continue
+        cells[str(tier)] = {}
+        for e in ENGINES:
+            s, y, _, _ = _pool(fr, e, tier)
+            if s.size:
+                cells[str(tier)][e] = (s, y)
+    for name, fn, cap in (
+            ("roc", Fg.figure_roc, "ROC curves per tier, unsafe cells as positives (AUC in "
+             "the legend)."),
+            ("reliability", Fg.figure_reliability, "Reliability diagrams of the raw scores "
+             "(fuzzy and evidential scores are not probabilities)."),
+            ("histograms", Fg.figure_histograms, "Score histograms per engine and tier, "
+             "cells coloured by ground truth; moderate share = cells in 0.25-0.75.")):
+        figs[name] = fn(figdir / f"{name}.png", cells=cells)
+        caps[name] = cap
+        progress.advance(task)
+    return {k: str(Path(p).relative_to(out_dir)) for k, p in figs.items()}, caps
+
+
+def _frame_result(sample, out, margin, *, sensor_scores=None) -> FrameResult:
+    from landsafe.datasets.training import _safe_mask
+
+    return FrameResult(sample.id, out.tier, out.scores, _safe_mask(sample.labels),
+                       out.observed, margin, out.layers.get("m_theta"),
+                       sensor_scores or {}, dict(out.timings))
+
+
+def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Path, *,
+             faults: bool = True, figures: bool = True, split: str = "test",
+             progress: bool = True, seed: int = 0) -> dict:
+    """Run the onboard pipeline on every frame of ``split`` and score it.
+
+    Parameters
+    ----------
+    dataset_dir : path
+    model_path : path
+        Model JSON from :func:`landsafe.datasets.training.train`.
+    out_dir : path
+        Results folder (created): metrics.json, frames/*.npz, figures/*.png.
+    faults : bool
+        Also run the split with each sensor failed and degraded.
+    figures : bool
+    seed : int
+        Seed of the degradation noise.
+
+    Returns
+    -------
+    dict with ``metrics`` and ``lines`` (a printable summary).
+    """
+    from landsafe.datasets.report import check_claims
+    from landsafe.datasets.training import (
+        OnboardPipeline,
+        _open,
+        frame_inputs,
+        load_calibrators,
+        load_model,
+        progress_bar,
+    )
+
+    out_dir = Path(out_dir)
+    ds = _open(dataset_dir)
+    samples = list(ds.split(split))
+    if not samples:
+        raise LandsafeError(f"{dataset_dir}: the {split} split is empty; nothing to evaluate")
+    model = load_model(model_path)
+    pipeline = OnboardPipeline.from_model(model)
+    calibrators = load_calibrators(model)
+    by_id = {s.id: s for s in samples}
+    groups = {s.id: f"{s.meta.get('terrain')}/{s.meta.get('descent')}" for s in samples}
+    nominal, features_of, det_acc, reg = [], {}, {}, defaultdict(lambda: defaultdict(list))
+    rng = np.random.default_rng(seed)
+    fault_frames: dict = {}
+    fault_info: dict = defaultdict(list)
+    with progress_bar(progress) as bar:
+        task = bar.add_task(f"{split}: onboard pipeline", total=len(samples))
+        for s in samples:
+            obs, meta, grid, lander = frame_inputs(s)
+            out = pipeline.run(obs, meta, grid, lander)
+            t = time.perf_counter()
+            ctx = pipeline.context(meta, out.aux, lander)
+            sens = pipeline.sensor_scores(out.features, ctx)
+            out.timings["agreement_eval"] = time.perf_counter() - t
+            margin = _margin(lander, grid)
+            f = _frame_result(s, out, margin, sensor_scores=sens)
+            nominal.append(f)
+            features_of[s.id] = out.features
+            save_frame(out_dir / "frames" / f"{s.id}.npz", f)
+            _merge_detector(det_acc, _detector_quality(s, obs, meta, grid, out.features),
+                            f.tier)
+            try:
+                for sensor, r in registration_error(obs, meta, s.truth).items():
+                    for k in ("median_m", "p95_m"):
+                        reg[sensor][k].append(r[k])
+                    reg[sensor]["cell_m"].append(grid_geometry(grid)[2])
+            except Exception as exc:
+                reg["errors"]["message"].append(f"{type(exc).__name__}: {exc}")
+            bar.advance(task)
+        if faults:
+            for sensor in SENSORS:
+                for mode in ("failed", "degraded"):
+                    key = f"{sensor}_{mode}"
+                    task = bar.add_task(f"{split}: {sensor} {mode}", total=len(samples))
+                    frs = []
+                    for s, nom in zip(samples, nominal, strict=True):
+                        obs, meta, grid, lander = frame_inputs(s)
+                        if sensor not in meta.get("active", SENSORS):
+                            frs.append(nom)  # the sensor is off in this tier anyway
+                        else:
+                            bad, info = perturb_observation(obs, sensor, mode, rng)
+                            fault_info[key].append(info)
+                            out = pipeline.run(bad, meta, grid, lander)
+                            frs.append(_frame_result(s, out, nom.margin))
+                        bar.advance(task)
+                    fault_frames[key] = frs
+    engines_metrics = aggregate(nominal, calibrators=calibrators)
+    metrics: dict = {
+        "schema": "landsafe.metrics", "schema_version": 1,
+        "dataset": {"path": str(Path(dataset_dir).resolve()), "split": split,
+                    "name": _recipe_name(ds),
+                    "frames_per_tier": {str(t): sum(f.tier == t for f in nominal)
+                                        for t in TIERS}},
+        "model": {"path": str(Path(model_path).resolve()),
+                  "provenance": model.get("provenance", {})},
+        "engines": engines_metrics,
+        "agreement": agreement_stats(nominal),
+        "timings": _timing_summary(nominal),
+    }
+    if faults:
+        metrics["faults"] = {
+            key: {"description": _fault_text(key), "noise": _fault_noise(fault_info[key]),
+                  "delta": fault_summary(engines_metrics, aggregate(frs))}
+            for key, frs in fault_frames.items()}
+        metrics["evidential_fault"] = {
+            sensor: {t: v for t, v in evidential_fault_summary(
+                nominal, fault_frames[f"{sensor}_failed"]).items()
+                if any(s.tier == int(t) and sensor in frame_inputs(s)[1].get("active", ())
+                       for s in samples)}
+            for sensor in SENSORS}
+    metrics["detectors"] = _summarise_detector(det_acc)
+    metrics["registration"] = {
+        sensor: {"median_m": float(np.median(v["median_m"])), "p95_m": float(np.median(
+            v["p95_m"])), "median_cells": float(np.median(np.asarray(v["median_m"])
+                                                          / np.asarray(v["cell_m"]))),
+                 "n_frames": len(v["median_m"])}
+        for sensor, v in reg.items() if sensor != "errors"}
+    if reg.get("errors"):
+        metrics["registration"]["errors"] = sorted(set(reg["errors"]["message"]))[:5]
+    if figures:
+        reps = _representatives(nominal, groups)
+        with progress_bar(progress) as bar:
+            metrics["figures"], metrics["figure_captions"] = _make_figures(
+                out_dir, nominal, reps, by_id, features_of, bar)
+    metrics["claims"] = check_claims(json_safe(metrics))
+    write_metrics(out_dir, metrics)
+    return {"metrics": metrics, "lines": _summary_lines(metrics)}
+
+
+def _margin(lander, grid) -> int:
+    d = lander.get("footprint_diameter_m") if isinstance(lander, Mapping) else getattr(
+        lander, "footprint_diameter_m", None)
+    return M.footprint_margin_cells(float(d or 0.0), grid_geometry(grid)[2])
+
+
+def _recipe_name(ds) -> str:
+    try:
+        return ds.recipe.name
+    except Exception:
+        return Path(ds.root).name
+
+
+def _fault_text(key: str) -> str:
+    sensor, mode = key.split("_")
+    if mode == "failed":
+        return f"{sensor} returns no data (all its arrays NaN; still listed as active)"
+    return (f"{sensor} degraded: noise x{DEGRADE_NOISE_FACTOR:g} and "
+            f"{DEGRADE_DROPOUT:.0%} dropouts")
+
+
+def _fault_noise(infos: list) -> dict:
+    acc = defaultdict(list)
+    for info in infos:
+        for attr, d in info.items():
+            acc[attr].append(d["sigma"])
+    return {attr: {"median_sigma": float(np.median(v)), "n_frames": len(v)}
+            for attr, v in acc.items()}
+
+
+def _summary_lines(metrics: dict) -> list[str]:
+    lines = []
+    for t in ("1", "2", "3"):
+        n = metrics["dataset"]["frames_per_tier"].get(t, 0)
+        if not n:
+            lines.append(f"tier {t}: no test frames")
+            continue
+        aucs = ", ".join(
+            f"{e} {metrics['engines'][e][t]['roc_auc']:.3f}" for e in ENGINES
+            if isinstance(metrics["engines"][e][t]["roc_auc"], float)
+            and math.isfinite(metrics["engines"][e][t]["roc_auc"]))
+        lines.append(f"tier {t}: {n} frames; ROC-AUC {aucs or 'undefined'}")
+    tm = metrics.get("timings", {})
+    if tm:
+        lines.append("median time per frame: " + ", ".join(
+            f"{k} {v['median_s'] * 1e3:.1f} ms" for k, v in tm.items()))
+    return lines

@@ -226,3 +226,22 @@ def test_load_metrics_errors(tmp_path):
     (tmp_path / "metrics.json").write_text("{}")
     with pytest.raises(LandsafeError, match="no 'engines'"):
         R.load_metrics(tmp_path)
+
+
+def test_cli_report_prints_table_and_path(synthetic_results, capsys):
+    from landsafe.datasets.cli import main
+
+    out, _ = synthetic_results
+    assert main(["report", str(out), "--print-table"]) == 0
+    text = capsys.readouterr().out
+    assert "engine" in text.splitlines()[0] and "AUC" in text.splitlines()[0]
+    assert f"report: {(out / 'report.html').resolve()}" in text
+    assert "[supported] Minimum decision fusion is conservative" in text
+
+
+def test_cli_report_without_metrics_is_one_line_exit_2(tmp_path, capsys):
+    from landsafe.datasets.cli import main
+
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no metrics.json" in err[0]
