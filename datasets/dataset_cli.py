@@ -1,5 +1,107 @@
-"""Subcommands of this stage (filled in by its issue)."""
+"""``landsafe dataset``: build, check, inspect and export datasets."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
 
 
-def register(sub) -> None:
-    """Add this stage's subcommands to the ``landsafe`` parser."""
+def _build(args) -> int:
+    from landsafe.datasets.build import DEFAULT_RENDERER, build
+    from landsafe.datasets.recipe import load_recipe
+
+    recipe = load_recipe(args.recipe, seed=args.seed)
+    out = Path(args.out) if args.out else Path("build") / "datasets" / recipe.name
+    report = build(recipe, out, workers=args.workers, scheduler=args.scheduler,
+                   renderer=args.renderer or DEFAULT_RENDERER, shard_size=args.shard_size,
+                   recycle=args.recycle, show_progress=not args.quiet)
+    if args.report:
+        from landsafe.datasets.io import atomic_write_text
+
+        atomic_write_text(args.report, json.dumps(report.to_dict(), indent=2))
+    return 1 if report.failed else 0
+
+
+def _check(args) -> int:
+    from landsafe.datasets.check import check_dataset
+
+    report = check_dataset(args.dir, progress=not args.quiet)
+    for p in report.problems:
+        print(p)
+    if report.ok:
+        print(f"{args.dir}: {report.samples} samples, all sound")
+        return 0
+    print(f"{args.dir}: {len(report.problems)} problem(s) in {len(report.bad_samples)} "
+          f"sample(s) of {report.samples}", file=sys.stderr)
+    return 1
+
+
+def _table(args) -> int:
+    from landsafe.datasets.table import write_cell_table
+
+    n = write_cell_table(args.dir, args.out)
+    print(f"wrote {args.out}: {n} cells")
+    return 0
+
+
+def _info(args) -> int:
+    from landsafe.datasets.reader import open_dataset
+
+    ds = open_dataset(args.dir)
+    counts = ds.counts()
+    info = {
+        "samples": len(ds),
+        "terrains": {s: len(ds.split(s).terrains) for s in ("train", "val", "test")},
+        "per_split_tier": {f"{s}/tier{t}": n for (s, t), n in counts.items()},
+        "recipe": ds.recipe.name,
+        "recipe_hash": ds.recipe.hash,
+        "seed": ds.recipe.seed,
+    }
+    print(json.dumps(info, indent=2))
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``landsafe dataset {build,check,table,info}``."""
+    p = sub.add_parser("dataset", help="build, check and export labelled descent datasets",
+                       description=__doc__)
+    dsub = p.add_subparsers(dest="dataset_command", metavar="ACTION")
+    dsub.required = True
+
+    b = dsub.add_parser("build", help="render a dataset from a recipe (resumable)",
+                        description="Render every missing sample of RECIPE into --out; "
+                        "rerun to resume after a crash or Ctrl-C.")
+    b.add_argument("recipe", help="recipe TOML path or a shipped recipe name (small, paper)")
+    b.add_argument("--out", help="dataset folder (default build/datasets/<recipe name>)")
+    b.add_argument("--workers", type=int, default=2,
+                   help="local worker processes (0: render in this process; default 2)")
+    b.add_argument("--scheduler", default=None,
+                   help="tcp://HOST:PORT of a Dask scheduler: render there instead")
+    b.add_argument("--seed", type=int, default=None, help="override the recipe's root seed")
+    b.add_argument("--shard-size", type=int, default=8, help="frames per task (default 8)")
+    b.add_argument("--recycle", type=int, default=16,
+                   help="shards a local worker renders before it is replaced (default 16)")
+    b.add_argument("--renderer", default=None,
+                   help="module:Class of the per-sample renderer (default: Mitsuba)")
+    b.add_argument("--report", default=None, help="write the build summary as JSON here")
+    b.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    b.set_defaults(func=_build)
+
+    c = dsub.add_parser("check", help="verify every sample against the manifest",
+                        description="Exit 1 and name each bad file if anything is wrong.")
+    c.add_argument("dir")
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=_check)
+
+    t = dsub.add_parser("table", help="export the per-cell label table (parquet or npz)")
+    t.add_argument("dir")
+    t.add_argument("--out", required=True, help="output .parquet or .npz file")
+    t.set_defaults(func=_table)
+
+    i = dsub.add_parser("info", help="counts per split and tier, recipe and seed")
+    i.add_argument("dir")
+    i.set_defaults(func=_info)

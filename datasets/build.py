@@ -1,0 +1,521 @@
+"""Build a dataset: plan, render shards on workers, commit samples, write the index.
+
+Backends
+--------
+``workers=0``
+    Render in this process (debugging, tests).
+``workers=N``
+    A pool of N worker processes (``spawn`` context: Mitsuba/drjit threads do
+    not survive a fork). Each worker builds its renderer once and keeps the
+    Mitsuba JIT warm over many shards; it is replaced after ``recycle`` shards
+    because drjit's JIT state grows (DESIGN.md, upstream issue #1533).
+``scheduler="tcp://HOST:PORT"``
+    A Dask distributed cluster; each task renders one shard and returns the
+    sample files as bytes, which this process commits, so the workers need no
+    shared file system. Recycle Dask workers with ``dask worker --lifetime``.
+
+Whatever the backend, a sample's files depend only on the recipe and its
+seeds, so every backend and worker count writes the same bytes.
+
+Resuming
+--------
+Samples are committed atomically (:func:`~landsafe.datasets.writer.commit_sample`).
+A build first verifies the sample folders already present against their
+``SHA256SUMS`` and renders only the missing or corrupt ones. ``manifest.jsonl``
+and ``README.md`` are rewritten at the end from what is on disk.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import importlib
+import json
+import os
+import queue as queue_mod
+import shutil
+import time
+import traceback
+from collections import Counter
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from landsafe.datasets.io import atomic_write_text
+from landsafe.datasets.plan import SampleTask, plan_samples, shard_tasks
+from landsafe.datasets.recipe import Recipe, recipe_from_mapping
+from landsafe.datasets.writer import (
+    PARTIAL,
+    SUMS,
+    commit_sample,
+    commit_terrain_files,
+    encode_sample,
+    sha256_file,
+    verify_sample_dir,
+)
+from landsafe.terrain.config import LandsafeError
+
+__all__ = [
+    "BuildError",
+    "BuildReport",
+    "build",
+    "DEFAULT_RENDERER",
+    "MANIFEST",
+    "render_shard",
+    "manifest_line",
+]
+
+#: The per-sample render function used unless told otherwise: ``module:attribute``
+#: naming a class ``(recipe) -> obj`` with ``obj.render(task) -> SampleData``.
+DEFAULT_RENDERER = "landsafe.datasets.renderer:MitsubaRenderer"
+MANIFEST = "manifest.jsonl"
+LOCK = ".build.lock"
+
+
+class BuildError(LandsafeError):
+    """The build cannot proceed (every sample failed, another build holds the folder...)."""
+
+
+# -- worker side ----------------------------------------------------------------
+
+_STATE: dict = {"renderers": {}, "events": None, "parent": None}
+
+
+def _load_renderer_class(spec: str):
+    module, _, attr = spec.partition(":")
+    if not attr:
+        raise BuildError(f"renderer {spec!r}: expected 'module:attribute'")
+    return getattr(importlib.import_module(module), attr)
+
+
+def _renderer(spec: str, recipe_map: dict):
+    recipe = recipe_from_mapping(recipe_map, check_deep=False)
+    key = (spec, recipe.hash)
+    cache = _STATE["renderers"]
+    if key not in cache:
+        cache.clear()  # one recipe at a time per process; drop the old one first
+        cache[key] = _load_renderer_class(spec)(recipe)
+    return cache[key]
+
+
+def _init_worker(events, threads: int) -> None:
+    _STATE["events"] = events
+    _STATE["parent"] = os.getppid()
+    os.environ.setdefault("LANDSAFE_RENDER_THREADS", str(threads))
+
+
+def manifest_line(task: SampleTask, meta: dict, digest: str) -> dict:
+    """The manifest record of a committed sample."""
+    return {
+        "sample": task.sample_id,
+        "split": task.split,
+        "terrain": task.terrain_id,
+        "terrain_seed": task.seeds()["terrain"]["seed"],
+        "descent": task.descent,
+        "frame": task.frame,
+        "tier": int(meta.get("tier", task.tier)),
+        "altitude_m": meta.get("altitude_m", task.altitude_m),
+        "path": task.path,
+        "sha256": digest,
+        **{k: v for k, v in sorted(meta.get("summary", {}).items())},
+    }
+
+
+def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
+                 out: str | None) -> list[dict]:
+    """Render a shard of samples; the unit of work of every backend.
+
+    Parameters
+    ----------
+    tasks : list of dict
+        :meth:`SampleTask.to_dict` of each sample.
+    recipe_map : dict
+        The recipe as a mapping.
+    renderer : str
+        ``module:attribute`` of the renderer class.
+    out : str or None
+        Dataset root to commit samples into; ``None`` returns the files as
+        bytes instead (Dask: the client commits them).
+
+    Returns
+    -------
+    list of dict
+        One result per sample: ``sample``, ``ok``, ``seconds`` and either
+        ``line`` (manifest record; plus ``files`` / ``terrain_files`` bytes
+        when ``out`` is None) or ``error`` with the sample's ``seeds``.
+    """
+    results = []
+    for td in tasks:
+        if _STATE["parent"] is not None and os.getppid() != _STATE["parent"]:
+            os._exit(1)  # the build process died (killed): stop instead of racing a rerun
+        task = SampleTask.from_dict(td)
+        t0 = time.perf_counter()
+        res: dict = {"sample": task.sample_id, "path": task.path}
+        try:
+            data = _renderer(renderer, recipe_map).render(task)
+            files = encode_sample(data)
+            if out is not None:
+                commit_terrain_files(out, task.terrain_id, data.terrain_files)
+                digest = commit_sample(out, task.path, files)
+            else:
+                from landsafe.datasets.writer import sha256_bytes
+
+                digest = sha256_bytes(files[SUMS])
+                res["files"] = files
+                res["terrain_files"] = data.terrain_files
+            res.update(ok=True, line=manifest_line(task, data.meta, digest))
+        except Exception as exc:  # reported per sample; the build goes on
+            res.update(ok=False, seeds=task.seeds(),
+                       error=f"{type(exc).__name__}: {exc}",
+                       traceback=traceback.format_exc(limit=8))
+        res["seconds"] = time.perf_counter() - t0
+        res["pid"] = os.getpid()
+        events = _STATE["events"]
+        if events is not None:
+            events.put({k: v for k, v in res.items() if k not in ("files", "terrain_files")})
+        results.append(res)
+    return results
+
+
+# -- driver side ----------------------------------------------------------------
+
+@dataclass
+class BuildReport:
+    """What a build did."""
+
+    out: Path
+    planned: int
+    skipped: int = 0
+    rendered: int = 0
+    failed: list[dict] = field(default_factory=list)
+    seconds: float = 0.0
+    render_seconds: list[float] = field(default_factory=list)
+    tiers: dict = field(default_factory=dict)
+    splits: dict = field(default_factory=dict)
+    backend: str = ""
+
+    @property
+    def frames_per_minute(self) -> float:
+        return 60.0 * self.rendered / self.seconds if self.seconds > 0 else 0.0
+
+    @property
+    def complete(self) -> int:
+        return self.skipped + self.rendered
+
+    def to_dict(self) -> dict:
+        return {
+            "out": str(self.out), "planned": self.planned, "skipped": self.skipped,
+            "rendered": self.rendered, "failed": len(self.failed), "seconds": self.seconds,
+            "frames_per_minute": self.frames_per_minute, "tiers": self.tiers,
+            "splits": self.splits, "backend": self.backend,
+        }
+
+
+class _Lock:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __enter__(self):
+        self.fh = open(self.path, "a")
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.fh.close()
+            raise BuildError(f"{self.path.parent}: another build is writing this folder") from None
+        return self
+
+    def __exit__(self, *exc):
+        fcntl.flock(self.fh, fcntl.LOCK_UN)
+        self.fh.close()
+        self.path.unlink(missing_ok=True)
+        return False
+
+
+def _existing_line(out: Path, task: SampleTask, recipe_hash: str) -> dict | None:
+    """Manifest line of an already committed, sound sample of this recipe, else None."""
+    folder = out / task.path
+    if not (folder / SUMS).exists():
+        return None
+    if verify_sample_dir(folder):
+        return None
+    try:
+        meta = json.loads((folder / "meta.json").read_text("utf-8"))
+    except (OSError, ValueError):
+        return None
+    if meta.get("recipe_hash") != recipe_hash or meta.get("sample") != task.sample_id:
+        return None
+    return manifest_line(task, meta, sha256_file(folder / SUMS))
+
+
+def _prepare_root(out: Path, recipe: Recipe) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    rec = out / "recipe.toml"
+    text = recipe.to_toml()
+    if rec.exists() and rec.read_text("utf-8") != text:
+        from landsafe.datasets.recipe import load_recipe
+
+        try:
+            old = load_recipe(rec).hash
+        except LandsafeError:
+            old = "unreadable"
+        if old != recipe.hash:
+            raise BuildError(
+                f"{out} holds a dataset of another recipe (hash {old[:12]}, this one "
+                f"{recipe.hash[:12]}): choose another --out or delete it")
+    atomic_write_text(rec, text)
+    shutil.rmtree(out / PARTIAL, ignore_errors=True)  # leftovers of a killed build
+
+
+def _progress(enabled: bool, total: int, done: int):
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        ProgressColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+    from rich.text import Text
+
+    class FramesPerMinute(ProgressColumn):
+        def render(self, task):
+            elapsed = task.elapsed or 0.0
+            rendered = task.completed - done
+            rate = 60.0 * rendered / elapsed if elapsed > 0 and rendered > 0 else 0.0
+            return Text(f"{rate:6.1f} frames/min")
+
+    progress = Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        FramesPerMinute(), TextColumn("{task.fields[failed]} failed"),
+        TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+        disable=not enabled, transient=False,
+    )
+    return progress
+
+
+class _Tracker:
+    """Collects per-sample results, drives the progress bar, enforces the failure rule."""
+
+    def __init__(self, progress, task_id, n_todo: int, abort_after: int):
+        self.progress, self.task_id = progress, task_id
+        self.results: dict[str, dict] = {}
+        self.n_todo = n_todo
+        self.abort_after = abort_after
+
+    def add(self, res: dict) -> None:
+        if res["sample"] in self.results:
+            return
+        self.results[res["sample"]] = res
+        failed = sum(not r["ok"] for r in self.results.values())
+        self.progress.update(self.task_id, advance=1, failed=failed)
+        if not res["ok"]:
+            self.progress.console.print(
+                f"[red]failed[/red] {res['sample']} (frame seed {res['seeds']['frame']['seed']}): "
+                f"{res['error']}")
+        if failed >= self.abort_after and failed == len(self.results):
+            first = next(iter(self.results.values()))
+            raise BuildError(
+                f"every sample failed ({failed} of {failed}); first: {first['sample']} "
+                f"(frame seed {first['seeds']['frame']['seed']}): {first['error']}\n"
+                f"{first.get('traceback', '')}".rstrip())
+
+
+def _run_inline(shards, recipe_map, renderer, out, tracker):
+    for shard in shards:
+        for res in render_shard([t.to_dict() for t in shard], recipe_map, renderer, str(out)):
+            tracker.add(res)
+
+
+def _drain(events, tracker) -> None:
+    while True:
+        try:
+            tracker.add(events.get_nowait())
+        except queue_mod.Empty:
+            return
+
+
+def _run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recycle: int):
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    pending_shards = list(shards)
+    attempts: Counter = Counter()
+    events = ctx.Queue()
+    while pending_shards:
+        broken: list[list[SampleTask]] = []
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                 initializer=_init_worker, initargs=(events, threads),
+                                 max_tasks_per_child=recycle) as pool:
+            futures = {pool.submit(render_shard, [t.to_dict() for t in s], recipe_map,
+                                   renderer, str(out)): s for s in pending_shards}
+            try:
+                while futures:
+                    done, _ = wait(list(futures), timeout=0.2, return_when=FIRST_COMPLETED)
+                    _drain(events, tracker)
+                    for fut in done:
+                        shard = futures.pop(fut)
+                        try:
+                            for res in fut.result():
+                                tracker.add(res)
+                        except BrokenProcessPool:
+                            broken.append(shard)
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.kill()
+                raise
+        _drain(events, tracker)
+        pending_shards = []
+        for shard in broken:
+            left = [t for t in shard if t.sample_id not in tracker.results]
+            attempts[shard[0].sample_id] += 1
+            if not left:
+                continue
+            if attempts[shard[0].sample_id] < 2:
+                pending_shards.append(left)
+            else:
+                for t in left:
+                    tracker.add({"sample": t.sample_id, "path": t.path, "ok": False,
+                                 "seeds": t.seeds(), "seconds": 0.0,
+                                 "error": "worker process died (twice) rendering this shard"})
+
+
+def _run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler):
+    from distributed import Client, as_completed
+
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler, timeout=30)
+    try:
+        futures = [client.submit(render_shard, [t.to_dict() for t in s], recipe_map, renderer,
+                                 None, pure=False, retries=1) for s in shards]
+        by_key = {f.key: s for f, s in zip(futures, shards, strict=True)}
+        for fut in as_completed(futures):
+            try:
+                results = fut.result()
+            except Exception as exc:
+                results = [{"sample": t.sample_id, "path": t.path, "ok": False,
+                            "seeds": t.seeds(), "seconds": 0.0,
+                            "error": f"dask task failed: {type(exc).__name__}: {exc}"}
+                           for t in by_key[fut.key]]
+            for res in results:
+                if res["ok"]:
+                    commit_terrain_files(out, res["line"]["terrain"], res.pop("terrain_files"))
+                    commit_sample(out, res["path"], res.pop("files"))
+                tracker.add(res)
+    finally:
+        if not isinstance(scheduler, Client):
+            client.close()
+
+
+def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
+          renderer: str = DEFAULT_RENDERER, shard_size: int = 8, recycle: int = 16,
+          show_progress: bool = True, card: bool = True,
+          on_plan: Callable[[list[SampleTask]], None] | None = None) -> BuildReport:
+    """Render every missing sample of ``recipe`` into ``out``; write manifest and card.
+
+    Parameters
+    ----------
+    recipe : Recipe
+        The validated recipe.
+    out : str or Path
+        Dataset root folder (created; resumed if it holds this recipe).
+    workers : int, keyword-only
+        Local worker processes; 0 renders in this process.
+    scheduler : str or distributed.Client, optional
+        ``tcp://HOST:PORT`` of a Dask scheduler (or a Client): use Dask instead.
+    renderer : str
+        ``module:attribute`` of the renderer class (default: Mitsuba).
+    shard_size : int
+        Frames per task (frames of one descent).
+    recycle : int
+        Shards a local worker renders before it is replaced.
+    show_progress : bool
+        Draw the rich progress bar and the summary.
+
+    Returns
+    -------
+    BuildReport
+
+    Raises
+    ------
+    BuildError
+        If every sample fails, or the folder holds another recipe's dataset.
+    """
+    from landsafe.datasets.card import write_card
+
+    out = Path(out)
+    t_start = time.perf_counter()
+    recipe_map = recipe.to_mapping()
+    tasks = plan_samples(recipe)
+    if on_plan is not None:
+        on_plan(tasks)
+    _prepare_root(out, recipe)
+    report = BuildReport(out=out, planned=len(tasks))
+    with _Lock(out / LOCK):
+        lines: dict[str, dict] = {}
+        todo: list[SampleTask] = []
+        for t in tasks:
+            line = _existing_line(out, t, recipe.hash)
+            if line is None:
+                todo.append(t)
+            else:
+                lines[t.sample_id] = line
+        report.skipped = len(lines)
+        shards = shard_tasks(todo, shard_size=shard_size)
+        if scheduler is not None:
+            report.backend = f"dask {scheduler if isinstance(scheduler, str) else 'client'}"
+        elif workers <= 0:
+            report.backend = "inline"
+        else:
+            report.backend = f"{min(workers, max(1, len(shards)))} local worker process(es)"
+        progress = _progress(show_progress, len(tasks), report.skipped)
+        with progress:
+            tid = progress.add_task(f"dataset {recipe.name}", total=len(tasks),
+                                    completed=report.skipped, failed=0)
+            tracker = _Tracker(progress, tid, len(todo),
+                               abort_after=min(len(todo), max(3, 2 * max(workers, 1))))
+            if todo:
+                if scheduler is not None:
+                    _run_dask(shards, recipe_map, renderer, out, tracker, scheduler=scheduler)
+                elif workers <= 0:
+                    _run_inline(shards, recipe_map, renderer, out, tracker)
+                else:
+                    _run_pool(shards, recipe_map, renderer, out, tracker,
+                              workers=min(workers, len(shards)), recycle=recycle)
+                    tracker.progress.refresh()
+        for res in tracker.results.values():
+            if res["ok"]:
+                lines[res["sample"]] = res["line"]
+                report.rendered += 1
+                report.render_seconds.append(res["seconds"])
+            else:
+                report.failed.append(res)
+        ordered = [lines[t.sample_id] for t in tasks if t.sample_id in lines]
+        atomic_write_text(out / MANIFEST, "".join(
+            json.dumps(line, sort_keys=True) + "\n" for line in ordered))
+        if card:
+            write_card(out, recipe=recipe, lines=ordered, planned=len(tasks))
+        shutil.rmtree(out / PARTIAL, ignore_errors=True)
+    report.seconds = time.perf_counter() - t_start
+    report.tiers = dict(sorted(Counter(int(x["tier"]) for x in ordered).items()))
+    report.splits = dict(Counter(x["split"] for x in ordered))
+    if show_progress:
+        _print_summary(report, progress.console)
+    return report
+
+
+def _print_summary(report: BuildReport, console) -> None:
+    tiers = ", ".join(f"tier {k}: {v}" for k, v in report.tiers.items())
+    splits = ", ".join(f"{k}: {v}" for k, v in report.splits.items())
+    console.print(
+        f"[bold]{report.out}[/bold]: {report.complete}/{report.planned} samples "
+        f"({report.rendered} rendered, {report.skipped} already there, "
+        f"{len(report.failed)} failed) in {report.seconds:.1f} s "
+        f"({report.frames_per_minute:.1f} frames/min, {report.backend})")
+    console.print(f"  {splits}; {tiers}")
+    for res in report.failed:
+        console.print(f"  [red]failed[/red] {res['sample']} seeds={json.dumps(res['seeds'])}: "
+                      f"{res['error']}")

@@ -1,0 +1,125 @@
+"""The dataset card: ``README.md`` at the dataset root.
+
+Written from the manifest, so it is deterministic (no build time in it: two
+builds of one recipe and seed are byte-identical, card included).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+from landsafe.datasets.io import atomic_write_text
+from landsafe.datasets.recipe import SPLITS, Recipe
+
+__all__ = ["render_card", "write_card"]
+
+_HAZARDS = ("slope", "rock", "crater", "roughness")
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
+    """Markdown text of the card for the samples in ``lines`` (manifest records)."""
+    tiers = sorted({int(x["tier"]) for x in lines}) or [1, 2, 3]
+    count: dict = defaultdict(int)
+    cells: dict = defaultdict(int)
+    safe: dict = defaultdict(float)
+    hazard: dict = defaultdict(float)
+    terrains: dict = defaultdict(set)
+    for x in lines:
+        key = (x["split"], int(x["tier"]))
+        count[key] += 1
+        terrains[x["split"]].add(x["terrain"])
+        n = int(x.get("n_cells", 0))
+        cells[key] += n
+        safe[key] += n * float(x.get("safe_fraction", 0.0))
+        for h in _HAZARDS:
+            hazard[key, h] += n * float(x.get(f"{h}_fraction", 0.0))
+
+    rows = []
+    for s in SPLITS:
+        rows.append([s, str(len(terrains[s]))] + [str(count[s, t]) for t in tiers]
+                    + [str(sum(count[s, t] for t in tiers))])
+    counts = _table(["split", "terrains"] + [f"tier {t}" for t in tiers] + ["samples"], rows)
+
+    brows = []
+    for s in SPLITS:
+        for t in tiers:
+            n = cells[s, t]
+            if not n:
+                continue
+            brows.append([s, str(t), str(n), f"{safe[s, t] / n:.3f}"]
+                         + [f"{hazard[(s, t), h] / n:.3f}" for h in _HAZARDS])
+    balance = _table(["split", "tier", "cells", "safe"] + list(_HAZARDS), brows) if brows else \
+        "(no labelled samples)"
+
+    r = recipe
+    alts = ", ".join(f"{a:g}" for a in sorted(r.descent.altitudes_m, reverse=True)) or \
+        "the default trajectory's frames"
+    incomplete = "" if len(lines) == planned else (
+        f"\n**Incomplete:** {len(lines)} of {planned} planned samples are present; "
+        "rerun the build command to render the rest.\n")
+    return f"""# Dataset `{r.name}`
+
+{r.description.strip() or "A landsafe descent dataset."}
+
+Rendered descents over procedural Mars-like terrains: per frame, the radar,
+descent camera and lidar observations (Mitsuba 3), the per-pixel truth and
+the cell-level landing-safety labels of the frame's safety grid.
+{incomplete}
+## Contents
+
+{len(lines)} samples (frames) of {sum(len(v) for v in terrains.values())} terrains.
+Splits are by terrain: no terrain appears in two splits.
+
+{counts}
+
+## Label balance
+
+Fraction of safety cells that are safe, and that fail each hazard test
+(one cell can fail several), per split and tier:
+
+{balance}
+
+## How it was made
+
+- recipe `{r.name}` (`recipe.toml`, SHA-256 `{r.hash}`), root seed {r.seed}
+- {r.splits.train} train / {r.splits.val} val / {r.splits.test} test terrains,
+  {r.descent.per_terrain} descent(s) each, frames at altitudes (m): {alts}
+- sun elevation {r.sun.elevation_deg[0]:g}-{r.sun.elevation_deg[1]:g} deg,
+  azimuth {r.sun.azimuth_deg[0]:g}-{r.sun.azimuth_deg[1]:g} deg; safety grid
+  {r.grid.cells} x {r.grid.cells} cells
+- every random stream (terrain, trajectory, sun, each sensor's noise) has its
+  own child seed of the root seed, recorded in each sample's `meta.json`
+
+Rebuild (byte-identical for the same recipe and seed):
+
+    landsafe dataset build recipe.toml --out <DIR>
+
+## Layout
+
+- `manifest.jsonl`: one line per sample (split, terrain, descent, frame,
+  tier, altitude, path, SHA-256 of the sample's `SHA256SUMS`, label stats)
+- `samples/<split>/<terrain>-d<descent>-f<frame>/`: `camera.exr`
+  (`camera.Y`, `camera.counts`, `camera.valid`), `lidar.exr` (`lidar.range`,
+  `lidar.intensity`, `lidar.valid`), `radar.exr` (`radar.range`,
+  `radar.valid`), `truth_<sensor>.exr` (true X, Y, Z per pixel and hazard
+  masks), `labels.exr` (cell labels `labels.safe` and hazard masks),
+  `meta.json` (onboard meta; ground truth only under `truth`), `SHA256SUMS`
+- `terrains/<terrain>/catalogue.json`: the terrain's hazard catalogue
+- ranges in metres along the ray, NaN exactly where `*.valid` is 0
+
+Read it with `landsafe.datasets.open(DIR)`, check it with
+`landsafe dataset check DIR`, export per-cell labels with
+`landsafe dataset table DIR --out cells.parquet`.
+"""
+
+
+def write_card(root: str | Path, *, recipe: Recipe, lines: list[dict], planned: int) -> None:
+    atomic_write_text(Path(root) / "README.md", render_card(recipe=recipe, lines=lines,
+                                                            planned=planned))

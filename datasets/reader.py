@@ -1,0 +1,290 @@
+"""Read a dataset: ``landsafe.datasets.open(DIR)``.
+
+>>> ds = landsafe.datasets.open("build/datasets/small")
+>>> len(ds), ds.counts()
+>>> s = ds.split("train").tier(3)[0]
+>>> s.observation.lidar_range.shape, s.observation.meta["nav_pose"]
+>>> s.labels.safe.mean(), s.grid.cell
+
+A :class:`Sample` loads its files lazily and caches them. The onboard view
+(``sample.observation``) carries the sensor arrays and the onboard metadata
+like the observation ``render_frame`` returns; ground truth is in
+``sample.truth``, ``sample.labels`` and ``sample.meta["truth"]``.
+
+PyTorch: a :class:`Dataset` is map-style (``len`` and integer indexing);
+``ds.torch_view()`` returns one whose items are plain dicts of numpy arrays
+and scalars (``Sample.as_dict``), which ``torch.utils.data.DataLoader``'s
+default collate turns into batched tensors. Nothing here imports torch.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from landsafe.datasets.exr import read_exr
+from landsafe.datasets.layers import SENSOR_LAYERS, decode_layer, join_truth
+from landsafe.terrain.config import LandsafeError
+
+__all__ = ["open_dataset", "Dataset", "Sample", "StoredObservation", "CellLabels", "TorchView"]
+
+
+@dataclass
+class StoredObservation:
+    """A stored frame's observation, with the attributes of ``render_frame``'s result.
+
+    ``camera``, ``lidar_range``, ``lidar_intensity``, ``radar_range`` are
+    float32 arrays (NaN = invalid / inactive), ``camera_counts`` uint16 or
+    None, ``meta`` the onboard-safe frame metadata. ``truth`` is scoring-only
+    and loaded only when accessed.
+    """
+
+    camera: np.ndarray
+    camera_counts: np.ndarray | None
+    lidar_range: np.ndarray
+    lidar_intensity: np.ndarray
+    radar_range: np.ndarray
+    meta: dict
+    _truth: Callable[[], dict] = field(repr=False, default=dict)
+
+    @property
+    def truth(self) -> dict:
+        return self._truth()
+
+
+class CellLabels:
+    """Cell-level ground truth of a sample's safety grid, ``(ny, nx)`` arrays.
+
+    ``safe``, ``slope``, ``rock``, ``crater``, ``roughness`` are bool masks (a
+    hazard mask is True where that test fails); further arrays the ground
+    truth provided (``unsafe_fraction``, ``slope_deg``, ``roughness_m``,
+    ``rock_height_m``) are attributes too.
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray]):
+        self._arrays = dict(arrays)
+
+    def __getattr__(self, name):
+        try:
+            return self.__dict__["_arrays"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __repr__(self) -> str:
+        return f"CellLabels({sorted(self._arrays)})"
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return dict(self._arrays)
+
+
+class Sample:
+    """One frame of a dataset (files read on first access, then cached)."""
+
+    def __init__(self, root: Path, record: dict):
+        self.root = Path(root)
+        self.record = record
+
+    def __repr__(self) -> str:
+        r = self.record
+        return f"Sample({r['sample']!r}, split={r['split']!r}, tier={r['tier']})"
+
+    # manifest fields
+    @property
+    def id(self) -> str:
+        return self.record["sample"]
+
+    @property
+    def split(self) -> str:
+        return self.record["split"]
+
+    @property
+    def tier(self) -> int:
+        return int(self.record["tier"])
+
+    @property
+    def terrain(self) -> str:
+        return self.record["terrain"]
+
+    @property
+    def path(self) -> Path:
+        return self.root / self.record["path"]
+
+    # files
+    @cached_property
+    def meta(self) -> dict:
+        """The whole ``meta.json`` (onboard meta under ``onboard``, truth under ``truth``)."""
+        return json.loads((self.path / "meta.json").read_text("utf-8"))
+
+    def layer(self, stem: str) -> dict[str, np.ndarray]:
+        """Channels of ``<stem>.exr`` in their recorded dtypes (cached)."""
+        cache = self.__dict__.setdefault("_layers", {})
+        if stem not in cache:
+            schema = self.meta["layers"].get(stem)
+            if schema is None:
+                raise KeyError(f"{self.path}: no layer {stem!r}; has {sorted(self.meta['layers'])}")
+            cache[stem] = decode_layer(read_exr(self.path / schema["file"]), schema)
+        return cache[stem]
+
+    @property
+    def layer_names(self) -> list[str]:
+        return sorted(self.meta["layers"])
+
+    @cached_property
+    def observation(self) -> StoredObservation:
+        """Sensor arrays and onboard meta (what onboard code may use)."""
+        arrays: dict = {}
+        for stem, attr, channel, _ in SENSOR_LAYERS:
+            arrays[attr] = self.layer(stem).get(channel) if stem in self.meta["layers"] else None
+        return StoredObservation(meta=self.meta["onboard"], _truth=lambda: self.truth, **arrays)
+
+    @cached_property
+    def truth(self) -> dict:
+        """Truth arrays (per sensor: true XYZ, hazard masks) and true values (pose...)."""
+        layers = {s: self.layer(s) for s in self.layer_names if s.startswith("truth_")}
+        return join_truth(layers, self.meta.get("truth", {}))
+
+    @cached_property
+    def labels(self) -> CellLabels:
+        chans = self.layer("labels")
+        return CellLabels({c.split(".", 1)[1]: a for c, a in chans.items()})
+
+    @cached_property
+    def grid(self):
+        """The sample's SafetyGrid (a dict if landsafe.terrain has no SafetyGrid)."""
+        g = self.meta["grid"]
+        try:
+            from landsafe.terrain import SafetyGrid
+        except ImportError:
+            return dict(g)
+        return SafetyGrid.from_dict(g) if hasattr(SafetyGrid, "from_dict") else SafetyGrid(**g)
+
+    def as_dict(self, *, truth: bool = False) -> dict:
+        """Plain dict of numpy arrays and scalars (for a DataLoader's default collate).
+
+        Keys: ``camera``, ``camera_counts`` (int32, zeros if absent),
+        ``lidar_range``, ``lidar_intensity``, ``radar_range``, ``valid_<sensor>``
+        masks, ``labels_<name>`` masks, ``tier``, ``altitude``, ``nav_pose``
+        (4, 4), ``sun_direction`` (3,), ``grid`` (x0, y0, cell) and ``index``;
+        with ``truth=True`` also ``truth_<group>_<key>`` arrays.
+        """
+        o = self.observation
+        out: dict = {
+            "camera": o.camera, "lidar_range": o.lidar_range,
+            "lidar_intensity": o.lidar_intensity, "radar_range": o.radar_range,
+            "camera_counts": (o.camera_counts.astype(np.int32) if o.camera_counts is not None
+                              else np.zeros(o.camera.shape, np.int32)),
+        }
+        for stem in ("camera", "lidar", "radar"):
+            if stem in self.meta["layers"]:
+                out[f"valid_{stem}"] = self.layer(stem)[f"{stem}.valid"]
+        for k, v in self.labels.as_dict().items():
+            out[f"labels_{k}"] = v
+        m = o.meta
+        out["tier"] = self.tier
+        out["altitude"] = float(m.get("altitude", np.nan))
+        out["nav_pose"] = np.asarray(m.get("nav_pose", np.eye(4)), dtype=np.float64)
+        sun = m.get("sun", {})
+        out["sun_direction"] = np.asarray(sun.get("direction", [np.nan] * 3), dtype=np.float64)
+        g = self.meta["grid"]
+        out["grid"] = np.array([g["x0"], g["y0"], g["cell"]], dtype=np.float64)
+        out["id"] = self.id
+        if truth:
+            def walk(d, prefix):
+                for k, v in d.items():
+                    if isinstance(v, dict):
+                        walk(v, f"{prefix}{k}_")
+                    elif isinstance(v, np.ndarray):
+                        out[f"truth_{prefix}{k}"] = v
+            walk(self.truth, "")
+        return out
+
+
+class Dataset:
+    """A dataset folder, or a filtered view of one (map-style: ``len``, ``[i]``)."""
+
+    def __init__(self, root: str | Path, records: list[dict] | None = None):
+        self.root = Path(root)
+        if records is None:
+            manifest = self.root / "manifest.jsonl"
+            if not manifest.exists():
+                raise LandsafeError(f"{self.root}: not a dataset (no manifest.jsonl)")
+            records = [json.loads(line) for line in manifest.read_text("utf-8").splitlines()
+                       if line.strip()]
+        self.records = records
+
+    def __repr__(self) -> str:
+        return f"Dataset({str(self.root)!r}, {len(self)} samples)"
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return Dataset(self.root, self.records[i])
+        return Sample(self.root, self.records[int(i)])
+
+    def __iter__(self) -> Iterator[Sample]:
+        for r in self.records:
+            yield Sample(self.root, r)
+
+    def where(self, predicate: Callable[[dict], bool]) -> Dataset:
+        """Samples whose manifest record satisfies ``predicate``."""
+        return Dataset(self.root, [r for r in self.records if predicate(r)])
+
+    def split(self, name: str) -> Dataset:
+        """Samples of split ``name`` (``train``, ``val``, ``test``)."""
+        return self.where(lambda r: r["split"] == name)
+
+    def tier(self, t: int) -> Dataset:
+        """Samples of tier ``t`` (1, 2, 3)."""
+        return self.where(lambda r: int(r["tier"]) == int(t))
+
+    def terrain(self, terrain_id: str) -> Dataset:
+        return self.where(lambda r: r["terrain"] == terrain_id)
+
+    @property
+    def terrains(self) -> list[str]:
+        return sorted({r["terrain"] for r in self.records})
+
+    def counts(self) -> dict:
+        """Samples per (split, tier)."""
+        return dict(sorted(Counter((r["split"], int(r["tier"])) for r in self.records).items()))
+
+    @cached_property
+    def recipe(self):
+        from landsafe.datasets.recipe import load_recipe
+
+        return load_recipe(self.root / "recipe.toml")
+
+    def catalogue(self, terrain_id: str) -> dict:
+        """The hazard catalogue of a terrain (``terrains/<id>/catalogue.json``)."""
+        return json.loads((self.root / "terrains" / terrain_id / "catalogue.json").read_text())
+
+    def torch_view(self, *, truth: bool = False) -> TorchView:
+        """Map-style view whose items are ``Sample.as_dict()`` (for a PyTorch DataLoader)."""
+        return TorchView(self, truth=truth)
+
+
+class TorchView:
+    """``len`` + ``__getitem__`` returning plain dicts of numpy arrays (no torch import)."""
+
+    def __init__(self, dataset: Dataset, *, truth: bool = False):
+        self.dataset = dataset
+        self.truth = truth
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, i: int) -> dict:
+        return self.dataset[i].as_dict(truth=self.truth)
+
+
+def open_dataset(root: str | Path) -> Dataset:
+    """Open the dataset in folder ``root`` (exported as ``landsafe.datasets.open``)."""
+    return Dataset(root)

@@ -1,0 +1,359 @@
+"""Dataset recipes: what a dataset holds and how it is drawn, as validated TOML.
+
+A recipe is a TOML file with these tables (every key optional except where a
+default would be meaningless; see the dataclasses for defaults and ranges)::
+
+    name = "small"
+    description = "..."
+    seed = 2026                      # the root seed of every random stream
+
+    [splits]                         # terrains per split (splits are by terrain)
+    train = 6
+    val = 2
+    test = 2
+
+    [terrain]                        # landsafe.terrain.TerrainSpec, fixed fields
+    spec = { size_m = 4096.0 }
+    [terrain.vary]                   # drawn per terrain: [lo, hi] uniform, or a list of choices
+    rock_abundance = [0.02, 0.2]
+    ridge = [true, false]
+
+    [descent]
+    per_terrain = 1                  # descents per terrain
+    top_altitude_m = 10000.0         # where the trajectory starts
+    altitudes_m = [9000.0, 5000.0, 2500.0, 800.0, 400.0, 150.0]   # frame schedule
+    params = { }                     # passed to landsafe.render.Descent
+
+    [sun]
+    elevation_deg = [15.0, 45.0]     # drawn uniformly per descent
+    azimuth_deg = [0.0, 360.0]
+
+    [rig]                            # landsafe.render.SensorRig fields (nested tables)
+    [lander]                         # landsafe.terrain.LanderSpec fields
+    [grid]
+    cells = 32                       # safety-grid cells per side (frame_grid)
+
+:func:`load_recipe` accepts a path or the name of a shipped recipe
+(``small``, ``paper``). Everything that can be checked without rendering is
+checked on load: unknown keys, negative counts, ranges with lo > hi, frame
+altitudes above the trajectory top, and (once the terrain / render packages
+are importable) the pass-through tables against their own dataclasses.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from landsafe.terrain.config import (
+    ConfigError,
+    bounds,
+    from_mapping,
+    load_toml,
+    to_mapping,
+    validate,
+)
+
+__all__ = [
+    "Recipe",
+    "Splits",
+    "TerrainRecipe",
+    "DescentRecipe",
+    "SunRecipe",
+    "GridRecipe",
+    "SPLITS",
+    "shipped_recipes",
+    "load_recipe",
+    "recipe_from_mapping",
+    "recipe_to_toml",
+    "tier_of_altitude",
+    "flatten_vary",
+    "check_recipe_deep",
+]
+
+#: Split names, in the order terrains are numbered.
+SPLITS = ("train", "val", "test")
+
+#: Paper Table 2: tier 1 above 8 km (radar), tier 2 8 km - 1 km (radar + camera),
+#: tier 3 below 1 km (radar + camera + lidar).
+TIER_FLOORS_M = (8000.0, 1000.0)
+
+
+def tier_of_altitude(altitude_m: float) -> int:
+    """Sensor tier of an altitude, Table 2 of the paper (1, 2 or 3)."""
+    if altitude_m > TIER_FLOORS_M[0]:
+        return 1
+    if altitude_m > TIER_FLOORS_M[1]:
+        return 2
+    return 3
+
+
+@dataclass
+class Splits:
+    """Number of terrains in each split (no terrain is in two splits)."""
+
+    train: int = field(default=6, metadata=bounds(0, 100000))
+    val: int = field(default=2, metadata=bounds(0, 100000))
+    test: int = field(default=2, metadata=bounds(0, 100000))
+
+    def __post_init__(self):
+        validate(self, _path="splits")
+        if self.total == 0:
+            raise ConfigError("splits: train + val + test = 0: expected at least one terrain")
+
+    @property
+    def total(self) -> int:
+        return self.train + self.val + self.test
+
+    def counts(self) -> dict[str, int]:
+        return {s: getattr(self, s) for s in SPLITS}
+
+
+def flatten_vary(vary: dict, prefix: str = "") -> dict[str, list]:
+    """``[terrain.vary]`` with nested tables flattened to dotted keys (``rocks.abundance``)."""
+    out: dict[str, list] = {}
+    for key, value in vary.items():
+        full = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, dict):
+            out.update(flatten_vary(value, full))
+        else:
+            out[full] = value
+    return out
+
+
+def _check_vary(vary: Any) -> None:
+    if not isinstance(vary, dict):
+        raise ConfigError(f"terrain.vary = {vary!r}: expected a table of key = [lo, hi] or choices")
+    for key, value in flatten_vary(vary).items():
+        where = f"terrain.vary.{key} = {value!r}"
+        if not isinstance(value, list) or not value:
+            raise ConfigError(f"{where}: expected [lo, hi] (uniform) or a list of choices")
+        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        if numeric and len(value) == 2:
+            lo, hi = value
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+                raise ConfigError(f"{where}: expected [lo, hi] with finite lo <= hi")
+        elif not all(isinstance(v, (bool, int, float, str)) for v in value):
+            raise ConfigError(f"{where}: choices must be numbers, strings or booleans")
+
+
+@dataclass
+class TerrainRecipe:
+    """Terrain distribution: a fixed ``spec`` plus per-terrain draws ``vary``.
+
+    ``spec`` holds :class:`landsafe.terrain.TerrainSpec` fields (dotted keys
+    reach nested tables). ``vary`` maps a spec key to ``[lo, hi]`` (two
+    numbers: uniform; integers if both are integers, inclusive) or to a list
+    of choices (drawn with equal probability).
+    """
+
+    spec: dict = field(default_factory=dict)
+    vary: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not isinstance(self.spec, dict):
+            raise ConfigError(f"terrain.spec = {self.spec!r}: expected a table")
+        _check_vary(self.vary)
+
+
+@dataclass
+class DescentRecipe:
+    """Descents per terrain and the frame schedule (altitudes, metres)."""
+
+    per_terrain: int = field(default=1, metadata=bounds(1, 10000))
+    top_altitude_m: float = field(default=10000.0, metadata=bounds(10.0, 1e6))
+    #: Frame altitudes above ground, metres, in any order (sorted high to low).
+    #: Empty: every frame of the default trajectory (landsafe.render.Descent).
+    altitudes_m: list[float] = field(default_factory=list, metadata=bounds(0.0, None))
+    #: Touchdown targets are drawn uniformly in a disc of this radius around the origin.
+    target_radius_m: float = field(default=100.0, metadata=bounds(0.0, 1e6))
+    params: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        validate(self, _path="descent")
+        for i, alt in enumerate(self.altitudes_m):
+            if alt <= 0:
+                raise ConfigError(f"descent.altitudes_m[{i}] = {alt!r}: expected an altitude > 0 m")
+            if alt > self.top_altitude_m:
+                raise ConfigError(
+                    f"descent.altitudes_m[{i}] = {alt!r}: above the trajectory top "
+                    f"descent.top_altitude_m = {self.top_altitude_m!r}; expected a number in "
+                    f"(0, {self.top_altitude_m}]")
+        if len(set(self.altitudes_m)) != len(self.altitudes_m):
+            raise ConfigError(f"descent.altitudes_m = {self.altitudes_m!r}: altitudes repeat")
+        if not isinstance(self.params, dict):
+            raise ConfigError(f"descent.params = {self.params!r}: expected a table")
+
+
+@dataclass
+class SunRecipe:
+    """Sun direction drawn uniformly per descent, degrees."""
+
+    elevation_deg: tuple[float, float] = field(default=(15.0, 45.0), metadata=bounds(0.5, 90.0))
+    azimuth_deg: tuple[float, float] = field(default=(0.0, 360.0), metadata=bounds(-360.0, 720.0))
+
+    def __post_init__(self):
+        validate(self, _path="sun")
+        for name in ("elevation_deg", "azimuth_deg"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ConfigError(f"sun.{name} = {[lo, hi]!r}: expected [lo, hi] with lo <= hi")
+
+
+@dataclass
+class GridRecipe:
+    """Safety grid of each frame: ``cells`` per side (landsafe.render.frame_grid)."""
+
+    cells: int = field(default=32, metadata=bounds(2, 1024))
+
+    def __post_init__(self):
+        validate(self, _path="grid")
+
+
+@dataclass
+class Recipe:
+    """A whole dataset recipe. Build one with :func:`load_recipe`."""
+
+    name: str = "unnamed"
+    description: str = ""
+    seed: int = field(default=0, metadata=bounds(0, 2**63 - 1))
+    splits: Splits = field(default_factory=Splits)
+    terrain: TerrainRecipe = field(default_factory=TerrainRecipe)
+    descent: DescentRecipe = field(default_factory=DescentRecipe)
+    sun: SunRecipe = field(default_factory=SunRecipe)
+    rig: dict = field(default_factory=dict)
+    lander: dict = field(default_factory=dict)
+    grid: GridRecipe = field(default_factory=GridRecipe)
+
+    def __post_init__(self):
+        validate(self)
+        for name in ("rig", "lander"):
+            if not isinstance(getattr(self, name), dict):
+                raise ConfigError(f"{name} = {getattr(self, name)!r}: expected a table")
+
+    # -- derived --------------------------------------------------------------
+    def to_mapping(self) -> dict:
+        """Plain nested dict (TOML/JSON-able)."""
+        return to_mapping(self)
+
+    def to_toml(self) -> str:
+        """Canonical TOML text (sorted keys; what ``recipe.toml`` holds)."""
+        return recipe_to_toml(self.to_mapping())
+
+    @property
+    def hash(self) -> str:
+        """SHA-256 of the canonical TOML: identifies the recipe in every sample."""
+        return hashlib.sha256(self.to_toml().encode("utf-8")).hexdigest()
+
+    def with_seed(self, seed: int) -> Recipe:
+        return recipe_from_mapping({**self.to_mapping(), "seed": int(seed)})
+
+
+def recipe_from_mapping(data: dict, *, check_deep: bool = True) -> Recipe:
+    """Validate a parsed TOML mapping into a :class:`Recipe`.
+
+    ``check_deep`` also checks the pass-through tables (terrain spec and its
+    draws, rig, lander, descent parameters) against the terrain and render
+    packages' own dataclasses.
+    """
+    recipe = from_mapping(Recipe, data)
+    if check_deep:
+        check_recipe_deep(recipe)
+    return recipe
+
+
+def check_recipe_deep(recipe: Recipe) -> None:
+    """Check the pass-through tables with the classes that consume them.
+
+    Done before any rendering so a typo in ``[rig]`` fails in the first second,
+    not in a worker after the JIT warm-up. A package that is not importable
+    yet is skipped (its tables are then checked when the build renders).
+    """
+    from landsafe.datasets import renderer
+
+    renderer.check_recipe(recipe)
+
+
+def shipped_recipes() -> dict[str, Path]:
+    """Names and paths of the recipes shipped in ``landsafe/datasets/recipes``."""
+    folder = resources.files("landsafe.datasets") / "recipes"
+    return {Path(p.name).stem: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
+
+
+def load_recipe(source: str | Path, *, seed: int | None = None) -> Recipe:
+    """Load a recipe from a path or a shipped recipe name, fully validated.
+
+    Parameters
+    ----------
+    source : str or Path
+        A ``.toml`` path, or the name of a shipped recipe (``small``, ``paper``).
+    seed : int, optional
+        Override the recipe's root seed.
+    """
+    shipped = shipped_recipes()
+    path = Path(source)
+    if not path.exists() and str(source) in shipped:
+        path = shipped[str(source)]
+    elif not path.exists():
+        raise ConfigError(
+            f"recipe {str(source)!r}: no such file and not a shipped recipe "
+            f"(shipped: {', '.join(sorted(shipped))})")
+    data = load_toml(path)
+    if seed is not None:
+        data = {**data, "seed": int(seed)}
+    try:
+        return recipe_from_mapping(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+# -- a small canonical TOML writer (stdlib has a reader only) ------------------
+
+def _toml_key(k: str) -> str:
+    if k and all(c.isalnum() or c in "_-" for c in k):
+        return k
+    return json.dumps(k)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}"
+                                for k, x in sorted(v.items())) + " }"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def recipe_to_toml(data: dict) -> str:
+    """Canonical TOML for a nested mapping: scalars first, then sub-tables, keys sorted."""
+    lines: list[str] = []
+
+    def emit(table: dict, prefix: str) -> None:
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        tables = {k: v for k, v in table.items() if isinstance(v, dict)}
+        if prefix and (scalars or not tables):
+            lines.append(f"\n[{prefix}]")
+        for k in sorted(scalars):
+            lines.append(f"{_toml_key(k)} = {_toml_value(scalars[k])}")
+        for k in sorted(tables):
+            emit(tables[k], f"{prefix}.{_toml_key(k)}" if prefix else _toml_key(k))
+
+    emit(data, "")
+    return "\n".join(lines).lstrip("\n") + "\n"

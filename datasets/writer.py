@@ -1,0 +1,216 @@
+"""Encode a rendered sample into its files and commit them atomically.
+
+A sample folder holds one multi-channel EXR per layer group (``camera.exr``,
+``lidar.exr``, ``radar.exr``, ``truth_<sensor>.exr``, ``labels.exr``), a
+``meta.json`` and a ``SHA256SUMS`` file in the format of ``sha256sum`` (so
+``sha256sum -c SHA256SUMS`` verifies a sample by hand). The folder is written
+under ``<root>/.partial/`` and renamed into place only when complete, so a
+sample folder either exists whole or not at all.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import shutil
+import tempfile
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from landsafe.datasets.exr import write_exr
+from landsafe.datasets.io import atomic_write_bytes
+
+__all__ = [
+    "SampleData",
+    "encode_sample",
+    "commit_sample",
+    "commit_terrain_files",
+    "dumps_json",
+    "sha256_bytes",
+    "sha256_file",
+    "parse_sha256sums",
+    "verify_sample_dir",
+    "PARTIAL",
+    "SUMS",
+]
+
+#: Folder (under the dataset root) where samples are assembled before the rename.
+PARTIAL = ".partial"
+#: Per-sample checksum file, ``sha256sum`` format.
+SUMS = "SHA256SUMS"
+
+
+@dataclass
+class SampleData:
+    """What a renderer returns for one sample.
+
+    Attributes
+    ----------
+    layers : dict
+        File stem (``"camera"``, ``"truth_lidar"``, ``"labels"``) to a dict of
+        EXR channel name to ``(H, W)`` array.
+    meta : dict
+        JSON-able metadata, written as ``meta.json`` (sorted keys).
+    terrain_files : dict
+        File name to bytes, written once per terrain under ``terrains/<id>/``.
+    summary : dict
+        Small numbers copied into the manifest line (e.g. ``safe_fraction``).
+    """
+
+    layers: dict[str, dict[str, np.ndarray]]
+    meta: dict
+    terrain_files: dict[str, bytes] = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+
+
+def _plain(obj):
+    """JSON-safe copy: numpy scalars/arrays to Python, NaN/inf to None, tuples to lists."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return _plain(obj.item())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (str, int, bool)):
+        return obj
+    if hasattr(obj, "to_dict"):
+        return _plain(obj.to_dict())
+    raise TypeError(f"cannot write {type(obj).__name__} {obj!r} to JSON")
+
+
+def dumps_json(obj, *, indent: int | None = 1) -> str:
+    """Deterministic JSON: sorted keys, no NaN (written as null), trailing newline."""
+    return json.dumps(_plain(obj), sort_keys=True, indent=indent, allow_nan=False,
+                      ensure_ascii=False) + "\n"
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _sums_text(files: dict[str, bytes]) -> str:
+    return "".join(f"{sha256_bytes(b)}  {name}\n" for name, b in sorted(files.items()))
+
+
+def parse_sha256sums(text: str) -> dict[str, str]:
+    """``SHA256SUMS`` text to ``{file name: hex digest}``; ValueError if malformed."""
+    out = {}
+    for line in text.splitlines():
+        digest, sep, name = line.partition("  ")
+        if not sep or len(digest) != 64 or not name:
+            raise ValueError(f"malformed line {line!r}")
+        out[name] = digest
+    return out
+
+
+def encode_sample(data: SampleData) -> dict[str, bytes]:
+    """Every file of a sample folder as bytes, ``SHA256SUMS`` included.
+
+    Deterministic: the same ``data`` gives the same bytes.
+    """
+    files: dict[str, bytes] = {}
+    with tempfile.TemporaryDirectory(prefix="landsafe-sample-") as tmp:
+        for stem, channels in sorted(data.layers.items()):
+            p = Path(tmp) / f"{stem}.exr"
+            write_exr(p, channels)
+            files[p.name] = p.read_bytes()
+    files["meta.json"] = dumps_json(data.meta).encode("utf-8")
+    files[SUMS] = _sums_text(files).encode("utf-8")
+    return files
+
+
+def _write_fsync(path: Path, data: bytes) -> None:
+    with open(path, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes]) -> str:
+    """Write ``files`` as the folder ``root/relpath``, atomically; return the manifest digest.
+
+    The folder is assembled under ``root/.partial`` and renamed into place. An
+    existing folder at ``relpath`` (a corrupt sample being redone) is moved
+    aside first and deleted after the rename.
+
+    Returns
+    -------
+    str
+        SHA-256 of the sample's ``SHA256SUMS`` (which lists every other file's
+        digest): the sample checksum recorded in ``manifest.jsonl``.
+    """
+    root = Path(root)
+    final = root / relpath
+    partial = root / PARTIAL
+    partial.mkdir(parents=True, exist_ok=True)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{relpath.replace('/', '_')}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
+    tmp = partial / tag
+    tmp.mkdir()
+    try:
+        for name, blob in sorted(files.items()):
+            _write_fsync(tmp / name, blob)
+        trash = None
+        if final.exists():
+            trash = partial / f"old.{tag}"
+            os.rename(final, trash)
+        os.rename(tmp, final)
+        if trash is not None:
+            shutil.rmtree(trash, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return sha256_bytes(files[SUMS])
+
+
+def commit_terrain_files(root: str | Path, terrain_id: str, files: dict[str, bytes]) -> None:
+    """Write the per-terrain files (``terrains/<id>/catalogue.json``) unless already identical."""
+    for name, blob in sorted(files.items()):
+        path = Path(root) / "terrains" / terrain_id / name
+        if path.exists() and path.read_bytes() == blob:
+            continue
+        atomic_write_bytes(path, blob)
+
+
+def verify_sample_dir(folder: str | Path) -> list[str]:
+    """Problems of a committed sample folder against its own ``SHA256SUMS`` ([] if sound).
+
+    Each problem names the file: missing, unexpected or checksum mismatch.
+    """
+    folder = Path(folder)
+    problems = []
+    sums_path = folder / SUMS
+    if not folder.is_dir():
+        return [f"{folder}: missing sample folder"]
+    try:
+        sums = parse_sha256sums(sums_path.read_text("utf-8"))
+    except FileNotFoundError:
+        return [f"{sums_path}: missing"]
+    except (ValueError, UnicodeDecodeError) as exc:
+        return [f"{sums_path}: unreadable ({exc})"]
+    present = {p.name for p in folder.iterdir()} - {SUMS}
+    for name in sorted(set(sums) - present):
+        problems.append(f"{folder / name}: missing")
+    for name in sorted(present - set(sums)):
+        problems.append(f"{folder / name}: not listed in {SUMS}")
+    for name in sorted(set(sums) & present):
+        if sha256_file(folder / name) != sums[name]:
+            problems.append(f"{folder / name}: checksum mismatch")
+    return problems
