@@ -1,0 +1,350 @@
+"""Crater detection from shadows and highlights under a known sun (paper f4, Eq. 4).
+
+A bowl-shaped crater lit by a low sun shows two crescents on either side of
+its centre: the wall nearer to the sun faces away from it and lies in shadow,
+the far wall faces the sun and is brighter than the plains.  The detector
+
+1. divides the image by a coarse local background (block medians), so that
+   albedo and exposure changes do not matter;
+2. labels shadow regions (ratio below ``shadow_ratio``) and highlight regions
+   (ratio above ``highlight_ratio``);
+3. pairs each shadow region with the highlight region that lies on its
+   anti-sun side, about one shadow width away and laterally aligned with it;
+4. fits an ellipse (``skimage.measure.EllipseModel``) to the outline of the
+   convex hull of the pair, whose sun-side and anti-sun-side edges are the
+   crater rim.
+
+Image conventions: ``image[row, col]``; ``sun_azimuth`` is the direction
+toward the sun in the image, degrees from the +column axis toward image up
+(−row), as :func:`landsafe.render.geometry.sun_azimuth_in_image` returns it.
+Ellipse centres are in pixel coordinates whose pixel ``(r, c)`` spans
+``[r, r+1) × [c, c+1)`` (so the centre of pixel (0, 0) is (0.5, 0.5));
+``theta`` is the angle of the ``a`` axis from the +column axis toward +row.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import ndimage
+from skimage.measure import EllipseModel
+
+from landsafe.terrain.config import ConfigError
+
+__all__ = [
+    "Crater",
+    "detect_craters",
+    "crater_map",
+    "background_ratio",
+    "sun_vector_image",
+]
+
+
+@dataclass(frozen=True)
+class Crater:
+    """One detected crater: an ellipse in image coordinates.
+
+    Attributes
+    ----------
+    row, col : float
+        Centre, pixels.
+    a, b : float
+        Semi-major and semi-minor axes, pixels (``a >= b``).
+    theta : float
+        Angle of the ``a`` axis from +column toward +row, radians.
+    diameter_m : float
+        ``2 sqrt(a b) * gsd``, metres.
+    score : float
+        Pairing quality in (0, 1] (1 = shadow and highlight perfectly aligned).
+    """
+
+    row: float
+    col: float
+    a: float
+    b: float
+    theta: float
+    diameter_m: float
+    score: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def sun_vector_image(sun_azimuth_deg: float) -> np.ndarray:
+    """Unit vector toward the sun in ``(row, col)`` image axes."""
+    az = np.radians(float(sun_azimuth_deg))
+    return np.array([-np.sin(az), np.cos(az)])
+
+
+def _check_inputs(image, sun_elevation, gsd) -> np.ndarray:
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim != 2:
+        raise ConfigError(f"camera image: shape {img.shape!r}, expected (rows, cols)")
+    if not (0.0 < float(sun_elevation) < 90.0):
+        raise ConfigError(f"sun_elevation = {sun_elevation!r}: expected degrees in (0, 90)")
+    if not (float(gsd) > 0.0 and np.isfinite(gsd)):
+        raise ConfigError(f"gsd = {gsd!r}: expected metres per pixel > 0")
+    return img
+
+
+def background_ratio(image: np.ndarray, *, block: int = 32) -> np.ndarray:
+    """Image divided by its coarse local background level.
+
+    The background is the median of ``block × block`` tiles (robust to the
+    shadows and highlights inside a tile), interpolated bilinearly back to full
+    resolution.  NaN pixels stay NaN.
+
+    Returns
+    -------
+    ndarray (rows, cols), float32; about 1 on lit plains, near 0 in shadow.
+    """
+    img = np.asarray(image, dtype=np.float32)
+    h, w = img.shape
+    block = int(max(4, min(block, h, w)))
+    ty, tx = max(1, h // block), max(1, w // block)
+    crop = img[: ty * block, : tx * block].reshape(ty, block, tx, block)
+    tiles = np.nanmedian(crop.transpose(0, 2, 1, 3).reshape(ty, tx, -1), axis=2)
+    good = np.isfinite(tiles) & (tiles > 0)
+    if not good.any():
+        return np.full_like(img, np.nan)
+    if not good.all():  # fill empty tiles with the nearest good one
+        _, (iy, ix) = ndimage.distance_transform_edt(~good, return_indices=True)
+        tiles = tiles[iy, ix]
+    # bilinear upsampling with tile centres at (k + 0.5) * block
+    ry = np.clip((np.arange(h) + 0.5) / block - 0.5, 0, ty - 1)
+    rx = np.clip((np.arange(w) + 0.5) / block - 0.5, 0, tx - 1)
+    y0 = np.minimum(ry.astype(int), ty - 2) if ty > 1 else np.zeros(h, int)
+    x0 = np.minimum(rx.astype(int), tx - 2) if tx > 1 else np.zeros(w, int)
+    fy = (ry - y0).astype(np.float32)[:, None]
+    fx = (rx - x0).astype(np.float32)[None, :]
+    y1 = np.minimum(y0 + 1, ty - 1)
+    x1 = np.minimum(x0 + 1, tx - 1)
+    t = tiles.astype(np.float32)
+    top = t[y0][:, x0] * (1 - fx) + t[y0][:, x1] * fx
+    bot = t[y1][:, x0] * (1 - fx) + t[y1][:, x1] * fx
+    bg = top * (1 - fy) + bot * fy
+    return img / bg
+
+
+@dataclass
+class _Region:
+    label: int
+    slices: tuple
+    rows: np.ndarray  # pixel rows (centres at +0.5 applied later)
+    cols: np.ndarray
+    u_min: float  # extent along the anti-sun axis, pixels
+    u_max: float
+    v_min: float  # extent across it
+    v_max: float
+    cu: float  # centroid along / across
+    cv: float
+
+    @property
+    def width(self) -> float:
+        return self.v_max - self.v_min + 1.0
+
+    @property
+    def length(self) -> float:
+        return self.u_max - self.u_min + 1.0
+
+
+def _regions(mask: np.ndarray, u_dir: np.ndarray, min_area: int) -> list[_Region]:
+    """Connected regions of ``mask`` with their extents along ``u_dir`` (anti-sun)."""
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return []
+    out = []
+    v_dir = np.array([-u_dir[1], u_dir[0]])
+    for i, sl in enumerate(ndimage.find_objects(lab), start=1):
+        if sl is None:
+            continue
+        rr, cc = np.nonzero(lab[sl] == i)
+        if len(rr) < min_area:
+            continue
+        rr = rr + sl[0].start
+        cc = cc + sl[1].start
+        u = rr * u_dir[0] + cc * u_dir[1]
+        v = rr * v_dir[0] + cc * v_dir[1]
+        out.append(
+            _Region(i, sl, rr, cc, u.min(), u.max(), v.min(), v.max(), u.mean(), v.mean())
+        )
+    return out
+
+
+def pair_shadows_with_highlights(shadows, highlights, *, max_gap: float = 1.5):
+    """Pair each shadow region with the best highlight on its anti-sun side.
+
+    A highlight qualifies when its centroid lies beyond the shadow's centroid
+    along the anti-sun axis by 0.1-``max_gap`` shadow widths, their lateral
+    centroids differ by less than 0.35 of the wider one's width, and the widths
+    agree within a factor of 3.  Returns ``[(shadow, highlight, score)]``.
+    """
+    pairs = []
+    if not highlights:
+        return pairs
+    h_cu = np.array([h.cu for h in highlights])
+    h_cv = np.array([h.cv for h in highlights])
+    h_w = np.array([h.width for h in highlights])
+    used = set()
+    order = sorted(range(len(shadows)), key=lambda i: -len(shadows[i].rows))
+    for i in order:
+        s = shadows[i]
+        w = s.width
+        du = h_cu - s.cu
+        dv = np.abs(h_cv - s.cv)
+        wmax = np.maximum(h_w, w)
+        ok = (du > 0.1 * w) & (du < max_gap * w) & (dv < 0.35 * wmax)
+        ok &= (h_w < 3.0 * w) & (h_w > w / 3.0)
+        if not ok.any():
+            continue
+        # prefer laterally aligned, similar-width highlights near one radius away
+        cost = dv / wmax + np.abs(np.log(h_w / w)) + np.abs(du / w - 0.6)
+        cost[~ok] = np.inf
+        for j in np.argsort(cost):
+            if not np.isfinite(cost[j]):
+                break
+            if j in used:
+                continue
+            used.add(j)
+            pairs.append((s, highlights[j], float(1.0 / (1.0 + cost[j]))))
+            break
+    return pairs
+
+
+def _hull_outline(rows: np.ndarray, cols: np.ndarray, step: float = 0.5) -> np.ndarray | None:
+    """Evenly spaced points on the convex hull of the pixels' squares, as (x=col, y=row)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    corners = np.concatenate(
+        [np.c_[cols + dc, rows + dr] for dr in (0.0, 1.0) for dc in (0.0, 1.0)]
+    ).astype(np.float64)
+    try:
+        hull = ConvexHull(corners)
+    except (QhullError, ValueError):
+        return None
+    poly = corners[hull.vertices]
+    nxt = np.roll(poly, -1, axis=0)
+    pts = []
+    for p, q in zip(poly, nxt, strict=True):
+        n = max(1, int(np.ceil(np.linalg.norm(q - p) / step)))
+        t = np.arange(n)[:, None] / n
+        pts.append(p + t * (q - p))
+    return np.concatenate(pts)
+
+
+def detect_craters(
+    image,
+    sun_azimuth: float,
+    sun_elevation: float,
+    gsd: float,
+    *,
+    shadow_ratio: float = 0.5,
+    highlight_ratio: float = 1.2,
+    min_diameter_px: float = 6.0,
+    max_diameter_px: float | None = None,
+    min_axis_ratio: float = 0.5,
+    background_block: int | None = None,
+) -> list[Crater]:
+    """Detect craters in a camera image by shadow-highlight pairing.
+
+    Parameters
+    ----------
+    image : ndarray (rows, cols)
+        Linear camera intensity (any scale); NaN pixels are ignored.
+    sun_azimuth : float
+        Direction toward the sun in the image, degrees from +column toward
+        image up (−row).
+    sun_elevation : float
+        Sun elevation above the horizon, degrees, in (0, 90).
+    gsd : float
+        Ground sample distance, metres per pixel (for ``diameter_m``).
+    shadow_ratio, highlight_ratio : float
+        Thresholds on the image divided by its local background.
+    min_diameter_px, max_diameter_px : float
+        Size range of the craters to report, pixels.
+    min_axis_ratio : float
+        Smallest ``b / a`` accepted (rejects slivers).
+    background_block : int, optional
+        Tile side of the background estimate, pixels (default: 4× the largest
+        crater diameter sought, at least 32).
+
+    Returns
+    -------
+    list of Crater, largest first.
+    """
+    img = _check_inputs(image, sun_elevation, gsd)
+    if not np.isfinite(img).any():
+        return []
+    h, w = img.shape
+    max_d = float(max_diameter_px) if max_diameter_px else 0.5 * min(h, w)
+    block = int(background_block or max(32, min(4 * max_d, min(h, w) // 2)))
+    ratio = background_ratio(img, block=block)
+    u_dir = -sun_vector_image(sun_azimuth)  # anti-sun, (row, col)
+    min_area = max(2, int(0.02 * min_diameter_px**2))
+    finite = np.isfinite(ratio)
+    shadows = _regions(finite & (ratio < shadow_ratio), u_dir, min_area)
+    highs = _regions(finite & (ratio > highlight_ratio), u_dir, min_area)
+    shadows = [s for s in shadows if 0.5 * min_diameter_px <= s.width <= max_d]
+    found: list[Crater] = []
+    for s, hl, score in pair_shadows_with_highlights(shadows, highs):
+        rows = np.concatenate([s.rows, hl.rows])
+        cols = np.concatenate([s.cols, hl.cols])
+        pts = _hull_outline(rows, cols)
+        if pts is None or len(pts) < 6:
+            continue
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # degenerate fits: rejected below
+            model = EllipseModel.from_estimate(pts)
+        if not model:
+            continue
+        (xc, yc), (ax1, ax2), th = model.center, model.axis_lengths, model.theta
+        if not np.all(np.isfinite([xc, yc, ax1, ax2, th])):
+            continue
+        a, b = (ax1, ax2) if ax1 >= ax2 else (ax2, ax1)
+        if ax1 < ax2:
+            th = th + 0.5 * np.pi
+        if b / a < min_axis_ratio or 2 * np.sqrt(a * b) < min_diameter_px:
+            continue
+        if 2 * a > max_d * 1.5:
+            continue
+        th = float((th + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
+        found.append(
+            Crater(float(yc), float(xc), float(a), float(b), th,
+                   float(2 * np.sqrt(a * b) * gsd), score)
+        )
+    return _suppress_overlaps(found)
+
+
+def _suppress_overlaps(craters: list[Crater]) -> list[Crater]:
+    """Drop a crater whose centre lies inside a larger one already kept."""
+    kept: list[Crater] = []
+    for c in sorted(craters, key=lambda c: -c.a * c.b):
+        if any(np.hypot(c.row - k.row, c.col - k.col) < 0.5 * k.b for k in kept):
+            continue
+        kept.append(c)
+    return kept
+
+
+def crater_map(craters, shape) -> np.ndarray:
+    """Rasterise ellipses into a Boolean map (paper Eq. 4).
+
+    Pixel ``(r, c)`` (centre ``(r+0.5, c+0.5)``) is set when ``v^T v <= 1`` with
+    ``v = [x / a, y / b]`` in the crater's rotated, translated frame.
+    """
+    out = np.zeros(shape, dtype=bool)
+    for c in craters:
+        r0 = int(max(0, np.floor(c.row - c.a - 1)))
+        r1 = int(min(shape[0], np.ceil(c.row + c.a + 1)))
+        c0 = int(max(0, np.floor(c.col - c.a - 1)))
+        c1 = int(min(shape[1], np.ceil(c.col + c.a + 1)))
+        if r0 >= r1 or c0 >= c1:
+            continue
+        yy, xx = np.mgrid[r0:r1, c0:c1] + 0.5
+        dx, dy = xx - c.col, yy - c.row
+        ct, st = np.cos(c.theta), np.sin(c.theta)
+        x = dx * ct + dy * st  # Eq. 4: rotate by theta, translate by the centre
+        y = -dx * st + dy * ct
+        out[r0:r1, c0:c1] |= (x / c.a) ** 2 + (y / c.b) ** 2 <= 1.0
+    return out

@@ -1,0 +1,195 @@
+"""Rock detection from cast shadows under a known sun (paper f5, Eq. 5).
+
+A rock of height ``h`` on level ground casts a shadow of length
+``h / tan(elevation)`` along the anti-sun direction, so the detector measures
+each shadow's length from the lit/shadow boundary on the sun side to the
+shadow's tip and returns ``height = length * gsd * tan(elevation)``.
+
+Lengths are measured to a fraction of a pixel: the image is divided by its
+local background and turned into a *darkness* fraction (0 on lit ground, 1 at
+the shadow level), and the darkness is integrated along lines parallel to the
+sun direction through the shadow region (bilinear samples, 0.25 px steps).
+The longest line (mean of the two longest, to damp noise) gives the length:
+the line through the rock's highest point.  The measured dark run starts at
+the rock's own lit/shadow boundary (its terminator), so for a flat-topped rock
+the estimate is exact; for a rounded rock it reads low by the part of the
+rock between its top and its terminator (``rock_model="dome"`` corrects for a
+hemisphere-like profile, see :func:`detect_rocks`).
+
+Shadows that pair with a highlight on their anti-sun side are crater walls,
+not rocks (:func:`landsafe.fusion.craters.pair_shadows_with_highlights`), and
+are dropped unless ``keep_crater_shadows``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from landsafe.fusion.craters import (
+    _check_inputs,
+    _regions,
+    background_ratio,
+    pair_shadows_with_highlights,
+    sun_vector_image,
+)
+from landsafe.terrain.config import ConfigError
+
+__all__ = ["Rock", "detect_rocks", "rock_map"]
+
+
+@dataclass(frozen=True)
+class Rock:
+    """One detected rock.
+
+    Attributes
+    ----------
+    row, col : float
+        Estimated centre of the rock, pixels (pixel (r, c) spans [r, r+1) × [c, c+1)).
+    height : float
+        Estimated height, metres.
+    width_px : float
+        Shadow width across the sun direction, pixels (about the rock's width).
+    shadow_length_px : float
+        Measured dark length along the sun direction, pixels.
+    """
+
+    row: float
+    col: float
+    height: float
+    width_px: float
+    shadow_length_px: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _shadow_level(ratio: np.ndarray, threshold: float) -> float:
+    """Typical background ratio inside shadows (the ambient light level)."""
+    dark = ratio[ratio < 0.5 * threshold]
+    return float(np.median(dark)) if dark.size >= 8 else 0.0
+
+
+def detect_rocks(
+    image,
+    sun_azimuth: float,
+    sun_elevation: float,
+    gsd: float,
+    *,
+    shadow_ratio: float = 0.55,
+    min_shadow_px: int = 2,
+    max_width_px: float | None = None,
+    rock_model: str = "flat",
+    keep_crater_shadows: bool = False,
+    background_block: int = 32,
+) -> list[Rock]:
+    """Detect rocks from their cast shadows and estimate their heights.
+
+    Parameters
+    ----------
+    image : ndarray (rows, cols)
+        Linear camera intensity; NaN pixels are ignored.
+    sun_azimuth : float
+        Direction toward the sun in the image, degrees from +column toward
+        image up (−row).
+    sun_elevation : float
+        Sun elevation, degrees in (0, 90).
+    gsd : float
+        Ground sample distance, metres per pixel.
+    shadow_ratio : float
+        A pixel is shadow when ``image / background < shadow_ratio``.
+    min_shadow_px : int
+        Smallest shadow region kept, pixels.
+    max_width_px : float, optional
+        Widest shadow kept (default: a quarter of the image's smaller side).
+    rock_model : {"flat", "dome"}
+        ``"flat"``: height = dark length × gsd × tan(elevation) (exact for a
+        flat-topped rock).  ``"dome"``: the same divided by
+        ``(1 + cos(elevation)) / 2`` (exact for a sphere resting on the ground,
+        whose terminator sits below its top).
+    keep_crater_shadows : bool
+        Keep shadows that pair with a highlight (crater walls).
+    background_block : int
+        Tile side of the background estimate, pixels.
+
+    Returns
+    -------
+    list of Rock, tallest first.
+    """
+    img = _check_inputs(image, sun_elevation, gsd)
+    if rock_model not in ("flat", "dome"):
+        raise ConfigError(f"rock_model = {rock_model!r}: expected one of 'flat', 'dome'")
+    if not np.isfinite(img).any():
+        return []
+    h, w = img.shape
+    max_w = float(max_width_px) if max_width_px else 0.25 * min(h, w)
+    ratio = background_ratio(img, block=background_block)
+    finite = np.isfinite(ratio)
+    sun = sun_vector_image(sun_azimuth)
+    u_dir = -sun  # along the shadow
+    v_dir = np.array([-u_dir[1], u_dir[0]])
+    shadows = _regions(finite & (ratio < shadow_ratio), u_dir, max(1, int(min_shadow_px)))
+    shadows = [s for s in shadows if s.width <= max_w]
+    if not shadows:
+        return []
+    if not keep_crater_shadows:
+        highs = _regions(finite & (ratio > 1.2), u_dir, 2)
+        crater_like = {id(s) for s, _, _ in pair_shadows_with_highlights(shadows, highs)}
+        shadows = [s for s in shadows if id(s) not in crater_like]
+    level = _shadow_level(ratio[finite], shadow_ratio)
+    dark = np.clip((1.0 - np.where(finite, ratio, 1.0)) / max(1e-3, 1.0 - level), 0.0, 1.0)
+    tan_el = np.tan(np.radians(float(sun_elevation)))
+    model = 1.0 if rock_model == "flat" else 0.5 * (1.0 + np.cos(np.radians(sun_elevation)))
+    rocks = []
+    step = 0.25
+    for s in shadows:
+        # lines parallel to the sun direction, 0.5 px apart, across the region (pixel
+        # centres at +0.5), from 1.5 px before the sun-side edge to 1.5 px past the tip
+        rc = np.c_[s.rows, s.cols] + 0.5
+        u = rc @ u_dir
+        v = rc @ v_dir
+        vs = np.arange(v.min(), v.max() + 1e-9, 0.5)
+        ts = np.arange(u.min() - 1.5, u.max() + 1.5 + 1e-9, step)
+        pts = vs[:, None, None] * v_dir + ts[None, :, None] * u_dir  # (nv, nt, 2)
+        samples = ndimage.map_coordinates(
+            dark, [pts[..., 0] - 0.5, pts[..., 1] - 0.5], order=1, mode="constant", cval=0.0
+        )
+        lengths = samples.sum(axis=1) * step
+        top = np.argsort(lengths)[-2:]
+        length = float(lengths[top].mean())
+        if length <= 0.5:
+            continue
+        height = length * gsd * tan_el / model
+        # The rock sits on the sun side of where the shadow begins: take the lines that
+        # run through it (dark length >= 80 % of the longest), their lateral centre and
+        # their median start, and step back half the rock's width toward the sun.
+        through = lengths >= 0.8 * lengths.max()
+        dark_at = samples[through] > 0.5
+        starts = ts[np.argmax(dark_at, axis=1)]
+        width = float(v.max() - v.min() + 1.0)
+        rock_w = float(vs[through].max() - vs[through].min() + 0.5)
+        centre = vs[through].mean() * v_dir + (np.median(starts) - 0.5 * rock_w) * u_dir
+        rocks.append(Rock(float(centre[0]), float(centre[1]), float(height), width, length))
+    rocks.sort(key=lambda r: -r.height)
+    return rocks
+
+
+def rock_map(rocks, shape, *, min_height: float = 0.0) -> np.ndarray:
+    """Boolean map of the pixels covered by rocks taller than ``min_height`` (Eq. 5).
+
+    Each rock covers a disk of diameter ``width_px`` around its centre.
+    """
+    out = np.zeros(shape, dtype=bool)
+    for r in rocks:
+        if r.height <= min_height:
+            continue
+        rad = max(0.5, 0.5 * r.width_px)
+        r0, r1 = int(max(0, np.floor(r.row - rad))), int(min(shape[0], np.ceil(r.row + rad)))
+        c0, c1 = int(max(0, np.floor(r.col - rad))), int(min(shape[1], np.ceil(r.col + rad)))
+        if r0 >= r1 or c0 >= c1:
+            continue
+        yy, xx = np.mgrid[r0:r1, c0:c1] + 0.5
+        out[r0:r1, c0:c1] |= (yy - r.row) ** 2 + (xx - r.col) ** 2 <= rad**2 + 0.25
+    return out
