@@ -1,0 +1,418 @@
+"""Probabilistic reasoning engine: naive Bayes per tier (paper section 4, Eqs. 10-13).
+
+Features are conditionally independent given the safety class S (Eq. 12):
+continuous features are Gaussian with maximum-likelihood means and variances
+(as scikit-learn's ``GaussianNB``, including its ``var_smoothing``), Boolean
+features (craters, rocks) Bernoulli with Laplace smoothing ``alpha`` (as
+``BernoulliNB``). The per-feature log-likelihoods are added to one log prior;
+s_p = P(S = safe | f) (Eq. 13).
+
+Missing features (NaN: inactive or failed sensor, unobserved cell) are
+marginalised out: their log-likelihood term is dropped in that cell, which is
+exact for naive Bayes (the marginal of a product over one factor integrates that
+factor to 1). Models persist as JSON, never pickle.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from landsafe.terrain.config import ConfigError, LandsafeError
+
+from .certainty import context_tier
+
+__all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
+           "TIER_FEATURES"]
+
+SCHEMA = "landsafe.fusion.bayes"
+TIERED_SCHEMA = "landsafe.fusion.tiered_bayes"
+SCHEMA_VERSION = 1
+
+BOOLEAN_FEATURES = ("craters", "rocks")
+
+
+def _tier_features() -> dict:
+    try:
+        from .features import FEATURES_BY_TIER
+
+        return {int(k): tuple(v) for k, v in FEATURES_BY_TIER.items()}
+    except ImportError:  # features module not there yet: the contract's table (Table 3)
+        return {1: ("height", "radar_slope"),
+                2: ("height", "radar_slope", "craters", "camera_roughness"),
+                3: ("height", "radar_slope", "rocks", "camera_roughness", "lidar_roughness",
+                    "lidar_slope")}
+
+
+TIER_FEATURES = _tier_features()
+
+
+def _as_matrix(X, names) -> tuple[np.ndarray, tuple]:
+    """(n, d) float matrix from a 2-D array or a mapping of columns; returns (X, shape)."""
+    if isinstance(X, Mapping):
+        shape = None
+        cols = []
+        for name in names:
+            if X.get(name) is not None:
+                a = np.asarray(X[name], dtype=float)
+                shape = a.shape if shape is None else shape
+                if a.shape != shape:
+                    raise LandsafeError(f"features: {name!r} has shape {a.shape}; expected "
+                                        f"{shape} like the others")
+        if shape is None:
+            if not X:
+                raise LandsafeError("features: empty mapping")
+            shape = np.shape(next(iter(X.values())))
+        n = int(np.prod(shape))
+        for name in names:
+            a = X.get(name)
+            cols.append(np.full(n, np.nan) if a is None else np.asarray(a, float).reshape(n))
+        return np.stack(cols, axis=1), shape
+    X = np.asarray(X, dtype=float)
+    if X.ndim != 2 or X.shape[1] != len(names):
+        raise LandsafeError(f"X: shape {X.shape}; expected (n_cells, {len(names)}) with "
+                            f"columns {list(names)}")
+    return X, (X.shape[0],)
+
+
+class BayesEngine:
+    """Gaussian/Bernoulli naive Bayes for one tier, sklearn-style.
+
+    Parameters
+    ----------
+    tier : {1, 2, 3}
+        Selects the features of Table 3 unless ``features`` is given.
+    features : sequence of str, optional
+    var_smoothing : float
+        Added to every variance: ``var_smoothing * max_j var(X_j)`` (as GaussianNB).
+    alpha : float
+        Laplace smoothing of the Bernoulli features (as BernoulliNB).
+    all_missing : {"nan", "prior"}
+        Score where every feature is missing: NaN (default, "no assessment") or the
+        class prior (the exact marginal).
+
+    Attributes
+    ----------
+    classes_ : [0, 1]  (0 = unsafe, 1 = safe)
+    class_count_, class_prior_ : arrays (2,)
+    theta_, var_ : dict feature -> array (2,) for Gaussian features
+    prob_ : dict feature -> array (2,) P(f = 1 | S) for Boolean features
+    epsilon_ : float
+    """
+
+    def __init__(self, tier: int = 3, *, features=None, var_smoothing: float = 1e-9,
+                 alpha: float = 1.0, all_missing: str = "nan"):
+        if int(tier) not in (1, 2, 3):
+            raise ConfigError(f"tier: {tier!r} is not allowed; expected 1, 2 or 3")
+        if all_missing not in ("nan", "prior"):
+            raise ConfigError(f"all_missing: {all_missing!r} is not allowed; expected 'nan' "
+                              "or 'prior'")
+        self.tier = int(tier)
+        self.features = tuple(features) if features is not None else TIER_FEATURES[self.tier]
+        self.var_smoothing = float(var_smoothing)
+        self.alpha = float(alpha)
+        self.all_missing = all_missing
+        self.provenance: dict = {}
+
+    @property
+    def kinds(self) -> dict:
+        return {f: ("bernoulli" if f in BOOLEAN_FEATURES else "gaussian") for f in self.features}
+
+    def fit(self, X, y, *, provenance: Mapping | None = None) -> BayesEngine:
+        """Fit by maximum likelihood from training cells.
+
+        Parameters
+        ----------
+        X : array (n, d) with columns ``self.features``, or mapping name -> array
+            NaN = missing; each feature is fitted on the cells where it is present.
+        y : array (n,) or the mapping's shape
+            Cell labels, 1/True = safe, 0/False = unsafe; NaN labels are dropped.
+        provenance : mapping, optional
+            Stored in the JSON (training set, split, seed, ...).
+        """
+        X, _ = _as_matrix(X, self.features)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if y.shape[0] != X.shape[0]:
+            raise LandsafeError(f"y: {y.shape[0]} labels for {X.shape[0]} cells")
+        keep = np.isfinite(y)
+        X, y = X[keep], y[keep].astype(int)
+        if not np.isin(y, (0, 1)).all():
+            raise LandsafeError("y: labels must be 0 (unsafe) or 1 (safe)")
+        count = np.array([(y == 0).sum(), (y == 1).sum()], dtype=float)
+        if (count == 0).any():
+            raise LandsafeError(f"y: both classes needed to fit; got {int(count[0])} unsafe "
+                                f"and {int(count[1])} safe cells")
+        self.classes_ = np.array([0, 1])
+        self.class_count_ = count
+        self.class_prior_ = count / count.sum()
+        gauss = [j for j, f in enumerate(self.features) if self.kinds[f] == "gaussian"]
+        variances = [np.nanvar(X[:, j]) for j in gauss if np.isfinite(X[:, j]).any()]
+        self.epsilon_ = self.var_smoothing * (max(variances) if variances else 0.0)
+        self.theta_, self.var_, self.prob_, self.feature_count_ = {}, {}, {}, {}
+        for j, f in enumerate(self.features):
+            col = X[:, j]
+            th, va, pr, cnt = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
+            for c in (0, 1):
+                v = col[(y == c) & np.isfinite(col)]
+                cnt[c] = v.size
+                if self.kinds[f] == "gaussian":
+                    th[c] = v.mean() if v.size else 0.0
+                    va[c] = (v.var() if v.size else 0.0) + self.epsilon_
+                else:
+                    pr[c] = ((v > 0).sum() + self.alpha) / (v.size + 2.0 * self.alpha)
+            self.feature_count_[f] = cnt
+            if self.kinds[f] == "gaussian":
+                if (cnt == 0).any() or (va <= 0).any():
+                    raise LandsafeError(f"feature {f!r}: needs values with non-zero variance "
+                                        f"in both classes to fit (counts {cnt.tolist()})")
+                self.theta_[f], self.var_[f] = th, va
+            else:
+                self.prob_[f] = pr
+        self.provenance = dict(provenance or {})
+        return self
+
+    def _check_fitted(self):
+        if not hasattr(self, "class_prior_"):
+            raise LandsafeError("BayesEngine: not fitted (call fit or load)")
+
+    def joint_log_likelihood(self, X) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """log P(S) + sum of present features' log P(f | S): (n, 2), n_present (n,), shape."""
+        self._check_fitted()
+        X, shape = _as_matrix(X, self.features)
+        jll = np.tile(np.log(self.class_prior_), (X.shape[0], 1))
+        n_present = np.zeros(X.shape[0], dtype=int)
+        for j, f in enumerate(self.features):
+            x = X[:, j]
+            ok = np.isfinite(x)
+            if not ok.any():
+                continue
+            n_present += ok
+            x0 = np.where(ok, x, 0.0)[:, None]
+            if f in self.theta_:
+                th, va = self.theta_[f], self.var_[f]
+                ll = -0.5 * np.log(2.0 * math.pi * va) - 0.5 * (x0 - th) ** 2 / va
+            else:
+                p = self.prob_[f]
+                b = (x0 > 0)
+                ll = np.where(b, np.log(p), np.log1p(-p))
+            jll += np.where(ok[:, None], ll, 0.0)  # missing -> term dropped (marginalised)
+        return jll, n_present, shape
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Posterior (n, 2) over classes [unsafe, safe] (Eq. 12)."""
+        jll, n_present, _ = self.joint_log_likelihood(X)
+        jll = jll - jll.max(axis=1, keepdims=True)
+        p = np.exp(jll)
+        p /= p.sum(axis=1, keepdims=True)
+        if self.all_missing == "nan":
+            p[n_present == 0] = np.nan
+        return p
+
+    def log_odds_terms(self) -> dict:
+        """Per feature, the log-likelihood ratio log P(f|safe) - log P(f|unsafe) as
+        coefficients: Gaussian ``(A, B, C)`` of ``A x^2 + B x + C``, Bernoulli
+        ``(l0, l1)`` for f = 0 / f = 1."""
+        self._check_fitted()
+        out = {}
+        for f in self.features:
+            if f in self.theta_:
+                (t0, t1), (v0, v1) = self.theta_[f], self.var_[f]
+                out[f] = ("gaussian", 0.5 * (1.0 / v0 - 1.0 / v1), t1 / v1 - t0 / v0,
+                          -0.5 * math.log(v1 / v0) - 0.5 * t1 * t1 / v1 + 0.5 * t0 * t0 / v0)
+            else:
+                p0, p1 = self.prob_[f]
+                out[f] = ("bernoulli", math.log1p(-p1) - math.log1p(-p0),
+                          math.log(p1) - math.log(p0))
+        return out
+
+    def predict_safety(self, features) -> np.ndarray:
+        """s_p = P(safe | f) (Eq. 13), shaped like the feature grids (or (n,) for a matrix).
+
+        Computed as a sigmoid of the prior log-odds plus each present feature's
+        log-likelihood ratio (Eq. 12; the same posterior as :meth:`predict_proba`).
+        """
+        self._check_fitted()
+        if not isinstance(features, Mapping):
+            X, _ = _as_matrix(features, self.features)
+            features = {f: X[:, j] for j, f in enumerate(self.features)}
+        present = [f for f in self.features if features.get(f) is not None]
+        if not present:
+            raise LandsafeError(f"features: none of {list(self.features)} given")
+        shape = np.shape(features[present[0]])
+        d = np.full(shape, math.log(self.class_prior_[1] / self.class_prior_[0]))
+        n_ok = np.zeros(shape, dtype=np.int8)
+        for f, terms in self.log_odds_terms().items():
+            if features.get(f) is None:
+                continue            # feature absent everywhere: marginalised out
+            x = np.asarray(features[f], dtype=float)
+            ok = ~np.isnan(x)
+            if terms[0] == "gaussian":
+                _, a, b, c = terms
+                t = (a * x + b) * x + c
+            else:
+                t = np.where(x > 0, terms[2], terms[1])
+            d += np.where(ok, t, 0.0)  # missing -> term dropped (marginalised)
+            n_ok += ok
+        s = 1.0 / (1.0 + np.exp(-np.clip(d, -700.0, 700.0)))
+        if self.all_missing == "nan":
+            s = np.where(n_ok == 0, np.nan, s)
+        return s
+
+    def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
+        """s_p over the grid. Reads only ``context["tier"]``, which must be this model's."""
+        if context is not None:
+            tier = context_tier(context, features)
+            if tier != self.tier:
+                raise ConfigError(f"context.tier: {tier} is not allowed for a tier-{self.tier}"
+                                  " BayesEngine; use TieredBayes for several tiers")
+        return self.predict_safety(features)
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict:
+        self._check_fitted()
+        return {
+            "schema": SCHEMA, "schema_version": SCHEMA_VERSION,
+            "tier": self.tier, "features": list(self.features), "kinds": self.kinds,
+            "classes": [0, 1], "class_names": ["unsafe", "safe"],
+            "class_count": self.class_count_.tolist(),
+            "class_prior": self.class_prior_.tolist(),
+            "var_smoothing": self.var_smoothing, "epsilon": self.epsilon_,
+            "alpha": self.alpha, "all_missing": self.all_missing,
+            "gaussian": {f: {"theta": self.theta_[f].tolist(), "var": self.var_[f].tolist(),
+                             "count": self.feature_count_[f].tolist()} for f in self.theta_},
+            "bernoulli": {f: {"p": self.prob_[f].tolist(),
+                              "count": self.feature_count_[f].tolist()} for f in self.prob_},
+            "provenance": self.provenance,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> BayesEngine:
+        _check_schema(data, SCHEMA)
+        try:
+            eng = cls(data["tier"], features=data["features"],
+                      var_smoothing=data["var_smoothing"], alpha=data["alpha"],
+                      all_missing=data.get("all_missing", "nan"))
+            eng.classes_ = np.array([0, 1])
+            eng.class_count_ = np.asarray(data["class_count"], float)
+            eng.class_prior_ = np.asarray(data["class_prior"], float)
+            eng.epsilon_ = float(data["epsilon"])
+            eng.theta_ = {f: np.asarray(v["theta"], float) for f, v in data["gaussian"].items()}
+            eng.var_ = {f: np.asarray(v["var"], float) for f, v in data["gaussian"].items()}
+            eng.prob_ = {f: np.asarray(v["p"], float) for f, v in data["bernoulli"].items()}
+            eng.feature_count_ = {f: np.asarray(v["count"], float) for d in
+                                  (data["gaussian"], data["bernoulli"]) for f, v in d.items()}
+        except KeyError as exc:
+            raise ConfigError(f"bayes model: key {exc.args[0]!r} missing") from None
+        missing = [f for f in eng.features if f not in eng.theta_ and f not in eng.prob_]
+        if missing:
+            raise ConfigError(f"bayes model: features {missing} have no parameters")
+        eng.provenance = dict(data.get("provenance") or {})
+        return eng
+
+    def save(self, path) -> Path:
+        return _save(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path) -> BayesEngine:
+        return cls.from_dict(_read(path))
+
+
+class TieredBayes:
+    """One :class:`BayesEngine` per tier; ``assess`` picks ``context["tier"]``.
+
+    Parameters
+    ----------
+    models : mapping tier -> BayesEngine, optional
+    **engine_options
+        Passed to each BayesEngine that :meth:`fit` creates.
+    """
+
+    def __init__(self, models: Mapping | None = None, **engine_options):
+        self.models = {int(t): m for t, m in (models or {}).items()}
+        self.engine_options = engine_options
+        self.provenance: dict = {}
+
+    def fit(self, data: Mapping, *, provenance: Mapping | None = None) -> TieredBayes:
+        """``data`` maps tier -> (X, y) as :meth:`BayesEngine.fit` takes them."""
+        for tier, (X, y) in data.items():
+            self.models[int(tier)] = BayesEngine(int(tier), **self.engine_options).fit(
+                X, y, provenance=provenance)
+        self.provenance = dict(provenance or {})
+        return self
+
+    def model(self, tier: int) -> BayesEngine:
+        try:
+            return self.models[int(tier)]
+        except KeyError:
+            raise ConfigError(f"tier: {tier!r} is not allowed; this model has tiers "
+                              f"{sorted(self.models)}") from None
+
+    def predict_safety(self, features, *, tier: int) -> np.ndarray:
+        return self.model(tier).predict_safety(features)
+
+    def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
+        """s_p with the model of ``context["tier"]`` (else inferred from the features)."""
+        return self.model(context_tier(context, features)).predict_safety(features)
+
+    def to_dict(self) -> dict:
+        return {"schema": TIERED_SCHEMA, "schema_version": SCHEMA_VERSION,
+                "tiers": {str(t): m.to_dict() for t, m in sorted(self.models.items())},
+                "provenance": self.provenance}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> TieredBayes:
+        _check_schema(data, TIERED_SCHEMA)
+        obj = cls({int(t): BayesEngine.from_dict(d) for t, d in data["tiers"].items()})
+        for t, m in obj.models.items():
+            if m.tier != t:
+                raise ConfigError(f"tiered bayes model: tiers.{t} holds a tier-{m.tier} model")
+        obj.provenance = dict(data.get("provenance") or {})
+        return obj
+
+    def save(self, path) -> Path:
+        return _save(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path) -> TieredBayes:
+        return cls.from_dict(_read(path))
+
+
+def load_bayes(path):
+    """Load a BayesEngine or a TieredBayes JSON file, whichever it holds."""
+    data = _read(path)
+    if isinstance(data, Mapping) and data.get("schema") == TIERED_SCHEMA:
+        return TieredBayes.from_dict(data)
+    return BayesEngine.from_dict(data)
+
+
+def _check_schema(data, schema):
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"model: expected a JSON object with schema {schema!r}, got "
+                          f"{type(data).__name__}")
+    if data.get("schema") != schema:
+        raise ConfigError(f"model: schema {data.get('schema')!r} is not allowed; expected "
+                          f"{schema!r}")
+    if data.get("schema_version") != SCHEMA_VERSION:
+        raise ConfigError(f"model: schema_version {data.get('schema_version')!r} is not "
+                          f"allowed; expected {SCHEMA_VERSION}")
+
+
+def _read(path):
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"model {path}: not JSON ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"model {path}: cannot read ({exc.strerror})") from None
+
+
+def _save(path, data) -> Path:
+    from landsafe.datasets.io import atomic_write_text
+
+    path = Path(path)
+    atomic_write_text(path, json.dumps(data, indent=1))
+    return path

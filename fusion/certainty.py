@@ -1,0 +1,140 @@
+"""Inputs of the sensor-certainty rules (paper Tables 7 and 8) from a context.
+
+The ``context`` dict an engine receives (contract: ``tier``, ``lander``, the frame
+``meta`` and auxiliary per-cell layers) is read here, in one place:
+
+=====================  =====================================================  =============
+certainty input        read from (first found)                                 if missing
+=====================  =====================================================  =============
+reflectance (r, l)     ``<sensor>_intensity`` layer / its median over valid     1.0 (LIGHT)
+                       cells (relative brightness; no calibrated unit)
+incidence (r, l) rad   ``<sensor>_incidence`` layer                             0 (nadir)
+range (r, c, l)        ``range[<sensor>]`` (layer or scalar), else             0.5 (DISTANT)
+                       ``meta["altitude"]``; normalised as
+                       (r - range_min) / (range_max - range_min) with
+                       ``meta["sensors"][<sensor>]``
+sun_angle (c) rad      ``meta["sun"]["elevation_deg"]``                         45 deg
+angular_motion (c)     norm of ``meta["angular_rate"]`` (rad/s)                 0 rad/s
+=====================  =====================================================  =============
+
+NaN entries of a layer take the value of the last column. Layers are looked
+up in ``context`` itself and then in ``context["aux"]``; the frame meta is
+``context["meta"]`` (or ``context`` itself when it has no "meta").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+__all__ = ["SENSORS", "active_sensors", "certainty_inputs", "context_layer", "context_meta",
+           "context_tier"]
+
+SENSORS = ("radar", "camera", "lidar")
+_TIER_SENSORS = {1: ("radar",), 2: ("radar", "camera"), 3: ("radar", "camera", "lidar")}
+
+DEFAULT_SUN_ELEVATION_RAD = math.radians(45.0)
+DEFAULT_RANGE_NORM = 0.5
+
+
+def context_meta(context: Mapping | None) -> Mapping:
+    if not context:
+        return {}
+    meta = context.get("meta")
+    return meta if isinstance(meta, Mapping) else context
+
+
+def context_layer(context: Mapping | None, key: str):
+    """A layer or value named ``key`` from the context (or its ``aux`` dict), else None."""
+    if not context:
+        return None
+    if key in context and context[key] is not None:
+        return context[key]
+    aux = context.get("aux")
+    if isinstance(aux, Mapping) and aux.get(key) is not None:
+        return aux[key]
+    return None
+
+
+def context_tier(context: Mapping | None, features: Mapping | None = None) -> int:
+    """The tier: ``context["tier"]``, ``meta["tier"]``, else inferred from the features."""
+    tier = None
+    if context:
+        tier = context.get("tier")
+        if tier is None:
+            tier = context_meta(context).get("tier")
+    if tier is None and features is not None:
+        tier = 3 if "rocks" in features else 2 if "craters" in features else 1
+    if tier is None:
+        tier = 3
+    from landsafe.terrain.config import ConfigError
+
+    if int(tier) not in (1, 2, 3):
+        raise ConfigError(f"context.tier: {tier!r} is not allowed; expected 1, 2 or 3")
+    return int(tier)
+
+
+def active_sensors(context: Mapping | None, tier: int) -> tuple:
+    """Sensors of the tier that the frame meta lists as active (all if not listed)."""
+    sensors = _TIER_SENSORS[tier]
+    active = context_meta(context).get("active")
+    if active is None:
+        return sensors
+    return tuple(s for s in sensors if s in set(active))
+
+
+def _range_norm(context, sensor):
+    meta = context_meta(context)
+    rng = None
+    ranges = context_layer(context, "range")
+    if isinstance(ranges, Mapping):
+        rng = ranges.get(sensor)
+    if rng is None:
+        rng = context_layer(context, f"{sensor}_range")
+    if rng is None:
+        rng = meta.get("altitude")
+    spec = (meta.get("sensors") or {}).get(sensor) or {}
+    lo, hi = spec.get("range_min"), spec.get("range_max")
+    if rng is None or lo is None or hi is None or not hi > lo:
+        return DEFAULT_RANGE_NORM
+    norm = (np.asarray(rng, dtype=float) - float(lo)) / (float(hi) - float(lo))
+    return _fill(norm, DEFAULT_RANGE_NORM)
+
+
+def _fill(x, default):
+    """NaN entries of a layer (no return there) take the documented default."""
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 0:
+        return default if np.isnan(x) else float(x)
+    return np.where(np.isnan(x), default, x)
+
+
+def _relative_intensity(layer):
+    inten = np.asarray(layer, dtype=float)
+    valid = inten[np.isfinite(inten) & (inten > 0)]
+    if valid.size == 0:
+        return 1.0
+    return _fill(inten / float(np.median(valid)), 1.0)
+
+
+def certainty_inputs(sensor: str, context: Mapping | None) -> dict:
+    """Inputs of Table 7 (radar, lidar) or Table 8 (camera), scalars or layers."""
+    meta = context_meta(context)
+    if sensor == "camera":
+        sun = meta.get("sun") or {}
+        elev = sun.get("elevation_deg") if isinstance(sun, Mapping) else None
+        rate = meta.get("angular_rate")
+        return {
+            "sun_angle": DEFAULT_SUN_ELEVATION_RAD if elev is None else math.radians(elev),
+            "angular_motion": 0.0 if rate is None else float(np.linalg.norm(rate)),
+            "range": _range_norm(context, sensor),
+        }
+    inten = context_layer(context, f"{sensor}_intensity")
+    inc = context_layer(context, f"{sensor}_incidence")
+    return {
+        "reflectance": 1.0 if inten is None else _relative_intensity(inten),
+        "incidence": 0.0 if inc is None else _fill(inc, 0.0),
+        "range": _range_norm(context, sensor),
+    }

@@ -1,0 +1,183 @@
+"""Decision fusion of the engines' safety scores (paper section 5, Eqs. 16-18).
+
+``scores`` maps an engine name (``fuzzy``, ``bayes``, ``evidential``) to a score
+grid. NaN means "this engine has no assessment here" and is skipped cell by
+cell: min / max over the engines present (Eqs. 16, 17), the weighted average
+over the engines present with their weights renormalised to sum to 1 (Eq. 18);
+a cell with no engine is NaN. A fourth, learned fusion (logistic stacking fitted
+on validation cells) is ``method="learned"`` with ``model=LearnedFusion``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from landsafe.terrain.config import ConfigError, LandsafeError
+
+__all__ = ["DEFAULT_WEIGHTS", "ENGINES", "LearnedFusion", "decision_fusion"]
+
+ENGINES = ("fuzzy", "bayes", "evidential")
+#: Eq. 18 with w_f = w_p = w_e = 1/3 (the paper's equal setting).
+DEFAULT_WEIGHTS = {"fuzzy": 1.0 / 3.0, "bayes": 1.0 / 3.0, "evidential": 1.0 / 3.0}
+
+SCHEMA = "landsafe.fusion.learned_fusion"
+SCHEMA_VERSION = 1
+_EPS = 1e-6
+
+
+def _stack(scores: Mapping):
+    if not scores:
+        raise LandsafeError("decision_fusion: scores is empty; expected engine name -> grid")
+    names = list(scores)
+    arrs = [np.asarray(scores[n], dtype=float) for n in names]
+    shape = np.broadcast_shapes(*(a.shape for a in arrs))
+    return names, np.stack([np.broadcast_to(a, shape) for a in arrs])
+
+
+def decision_fusion(scores: Mapping, method: str = "avg", weights: Mapping | None = None, *,
+                    model: LearnedFusion | None = None) -> np.ndarray:
+    """Fuse engine scores into one safety grid.
+
+    Parameters
+    ----------
+    scores : mapping engine name -> array (ny, nx)
+    method : {"min", "max", "avg", "learned"}
+        Eq. 16 (conservative), Eq. 17 (aggressive), Eq. 18 (weighted average), or
+        the learned stacking ``model``.
+    weights : mapping engine name -> float >= 0, optional
+        For ``avg``; default 1/3 each (engines without a weight get 0 when weights
+        are given). Renormalised per cell over the engines present.
+    model : LearnedFusion
+        Required for ``method="learned"``.
+    """
+    if method == "learned":
+        if model is None:
+            raise ConfigError("method: 'learned' needs model=LearnedFusion(...).fit(...)")
+        return model.predict(scores)
+    names, s = _stack(scores)
+    present = np.isfinite(s)
+    anyp = present.any(axis=0)
+    if method == "min":                                  # Eq. 16
+        out = np.where(present, s, np.inf).min(axis=0)
+    elif method == "max":                                # Eq. 17
+        out = np.where(present, s, -np.inf).max(axis=0)
+    elif method == "avg":                                # Eq. 18
+        w = DEFAULT_WEIGHTS if weights is None else weights
+        bad = {k: v for k, v in w.items() if not (np.isfinite(v) and v >= 0)}
+        if bad:
+            raise ConfigError(f"weights: {bad!r} is not allowed; expected numbers >= 0")
+        wv = np.array([float(w.get(n, 0.0)) for n in names]).reshape((-1,) + (1,) * (s.ndim - 1))
+        if weights is None:
+            wv = np.where(wv == 0, 1.0 / 3.0, wv)  # an unknown engine name counts as 1/3
+        wp = np.where(present, wv, 0.0)
+        den = wp.sum(axis=0)
+        num = (wp * np.where(present, s, 0.0)).sum(axis=0)
+        anyp &= den > 0
+        out = num / np.where(den > 0, den, 1.0)
+    else:
+        raise ConfigError(f"method: {method!r} is not allowed; expected 'min', 'max', 'avg' "
+                          "or 'learned'")
+    return np.where(anyp, out, np.nan)
+
+
+def _logit(p):
+    p = np.clip(p, _EPS, 1.0 - _EPS)
+    return np.log(p) - np.log1p(-p)
+
+
+class LearnedFusion:
+    """Logistic stacking of engine scores, fitted on validation cells.
+
+    P(safe) = sigmoid(b + sum_k w_k logit(s_k)). A missing score (NaN) contributes
+    logit(0.5) = 0, i.e. its term is dropped; a cell with no score is NaN.
+
+    Parameters
+    ----------
+    C : float
+        Inverse L2 regularisation strength (scikit-learn's ``LogisticRegression``).
+    engines : sequence of str, optional
+        Engine order; default: the keys given to :meth:`fit`.
+    """
+
+    def __init__(self, *, C: float = 1.0, engines=None):
+        self.C = float(C)
+        self.engines = None if engines is None else tuple(engines)
+        self.provenance: dict = {}
+
+    def _design(self, scores: Mapping):
+        names = self.engines
+        missing = [n for n in names if n not in scores]
+        if missing and len(missing) == len(names):
+            raise LandsafeError(f"LearnedFusion: none of the engines {list(names)} in scores")
+        shape = np.broadcast_shapes(*(np.shape(scores[n]) for n in names if n in scores))
+        cols = [np.broadcast_to(np.asarray(scores[n], float), shape).reshape(-1)
+                if n in scores else np.full(int(np.prod(shape)), np.nan) for n in names]
+        S = np.stack(cols, axis=1)
+        ok = np.isfinite(S)
+        return np.where(ok, _logit(np.where(ok, S, 0.5)), 0.0), ok.any(axis=1), shape
+
+    def fit(self, scores: Mapping, y, *, provenance: Mapping | None = None) -> LearnedFusion:
+        """Fit on validation cells: ``scores`` engine -> grid(s), ``y`` 1 = safe."""
+        from sklearn.linear_model import LogisticRegression
+
+        if self.engines is None:
+            self.engines = tuple(scores)
+        Z, anyp, _ = self._design(scores)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        keep = anyp & np.isfinite(y)
+        yk = y[keep].astype(int)
+        if len(np.unique(yk)) < 2:
+            raise LandsafeError("LearnedFusion.fit: needs both safe and unsafe cells")
+        lr = LogisticRegression(C=self.C).fit(Z[keep], yk)
+        self.coef_ = lr.coef_[0].astype(float)
+        self.intercept_ = float(lr.intercept_[0])
+        self.provenance = dict(provenance or {})
+        return self
+
+    def predict(self, scores: Mapping) -> np.ndarray:
+        if not hasattr(self, "coef_"):
+            raise LandsafeError("LearnedFusion: not fitted (call fit or load)")
+        Z, anyp, shape = self._design(scores)
+        z = Z @ self.coef_ + self.intercept_
+        p = 1.0 / (1.0 + np.exp(-z))
+        return np.where(anyp, p, np.nan).reshape(shape)
+
+    def to_dict(self) -> dict:
+        return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "C": self.C,
+                "engines": list(self.engines), "coef": self.coef_.tolist(),
+                "intercept": self.intercept_, "provenance": self.provenance}
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> LearnedFusion:
+        if not isinstance(data, Mapping) or data.get("schema") != SCHEMA or \
+                data.get("schema_version") != SCHEMA_VERSION:
+            got = (data.get("schema"), data.get("schema_version")) if isinstance(data, Mapping) \
+                else type(data).__name__
+            raise ConfigError(f"learned fusion model: schema {got!r} is not allowed; expected "
+                              f"({SCHEMA!r}, {SCHEMA_VERSION})")
+        obj = cls(C=data["C"], engines=data["engines"])
+        obj.coef_ = np.asarray(data["coef"], float)
+        obj.intercept_ = float(data["intercept"])
+        if obj.coef_.shape != (len(obj.engines),):
+            raise ConfigError("learned fusion model: coef has the wrong length for engines")
+        obj.provenance = dict(data.get("provenance") or {})
+        return obj
+
+    def save(self, path) -> Path:
+        from landsafe.datasets.io import atomic_write_text
+
+        path = Path(path)
+        atomic_write_text(path, json.dumps(self.to_dict(), indent=1))
+        return path
+
+    @classmethod
+    def load(cls, path) -> LearnedFusion:
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"learned fusion model {path}: not JSON ({exc})") from None
+        return cls.from_dict(data)

@@ -1,0 +1,269 @@
+"""Evidential (Dempster-Shafer) reasoning engine (paper section 4, Eqs. 14-15).
+
+Frame of discernment {safe, unsafe}; every mass function is an array whose last
+axis is ``(m_safe, m_unsafe, m_theta)``. Each sensor's features are mapped to a
+mass function by the heuristic in ``fusion/data/evidential.toml``, discounted by the
+sensor's reliability, and the sensors are combined by Dempster's rule (Eq. 14).
+
+The score is the pignistic probability BetP(safe) = m(safe) + m(Theta)/2 by
+default. The printed Eq. 15, s_e = 1 - [m(unsafe) + m(safe)]/2 = (1 + m(Theta))/2,
+is available as ``score="eq15"``: it ignores which way the evidence points (see
+DESIGN.md and the tests).
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from collections.abc import Mapping
+
+import numpy as np
+
+from landsafe.terrain.config import ConfigError, LandsafeError
+
+from .certainty import active_sensors, context_tier
+from .fuzzy import FuzzyEngine, _sensor_features
+from .membership import DATA_DIR
+
+__all__ = ["EvidentialEngine", "dempster_combine", "discount", "VACUOUS"]
+
+#: The vacuous mass function (total ignorance), ``(m_safe, m_unsafe, m_theta)``.
+VACUOUS = np.array([0.0, 0.0, 1.0])
+
+
+def discount(mass, reliability):
+    """Shafer discounting: ``m'(A) = r m(A)`` for A != Theta, ``m'(Theta) = 1 - r + r m(Theta)``.
+
+    Parameters
+    ----------
+    mass : array (..., 3)
+    reliability : float or array broadcastable to ``mass[..., 0]``, in [0, 1]
+    """
+    m = np.asarray(mass, dtype=float)
+    r = np.clip(np.asarray(reliability, dtype=float), 0.0, 1.0)
+    out = np.empty(np.broadcast(m[..., 0], r).shape + (3,))
+    out[..., 0] = r * m[..., 0]
+    out[..., 1] = r * m[..., 1]
+    out[..., 2] = 1.0 - out[..., 0] - out[..., 1]
+    return out
+
+
+def dempster_combine(*masses, tol: float = 1e-12, validate: bool = True):
+    """Dempster's rule of combination for any number of sources (Eq. 14), vectorised.
+
+    Parameters
+    ----------
+    *masses : arrays (..., 3)
+        ``(m_safe, m_unsafe, m_theta)`` per source, broadcastable against each
+        other. A source whose masses are NaN in a cell is vacuous there (a failed
+        or inactive sensor changes nothing).
+    tol : float
+        Total conflict is declared where ``1 - K <= tol``.
+    validate : bool
+        Check that masses are non-negative and sum to 1 (within 1e-6).
+
+    Returns
+    -------
+    combined : array (..., 3)
+        Normalised combined masses. Where the sources are in total conflict
+        (K = 1: e.g. one says certainly safe, another certainly unsafe) there is no
+        normalised combination; there we return the vacuous mass (0, 0, 1) instead
+        of dividing by zero, and ``conflict`` is 1.
+    conflict : array (...)
+        K, the mass the unnormalised conjunctive combination puts on the empty set.
+
+    Notes
+    -----
+    With commonalities q(safe) = m_s + m_t, q(unsafe) = m_u + m_t, q(Theta) = m_t,
+    the unnormalised conjunctive rule multiplies them across sources; then
+    m(Theta) = Q_t, m(safe) = Q_s - Q_t, m(unsafe) = Q_u - Q_t and
+    K = 1 - m(safe) - m(unsafe) - m(Theta). Dividing by 1 - K is Eq. 14, for all
+    sources at once (Dempster's rule is associative).
+    """
+    if not masses:
+        raise LandsafeError("dempster_combine: needs at least one mass function")
+    planes = []
+    for k, m in enumerate(masses):
+        m = np.asarray(m, dtype=float)
+        if m.shape[-1:] != (3,):
+            raise LandsafeError(f"dempster_combine: mass {k} has shape {m.shape}; expected "
+                                "(..., 3) = (m_safe, m_unsafe, m_theta)")
+        if validate and ((m < -1e-9).any() or (np.abs(m.sum(axis=-1) - 1.0) > 1e-6).any()):
+            raise LandsafeError(f"dempster_combine: mass {k} has negative entries or does "
+                                "not sum to 1")
+        planes.append((m[..., 0], m[..., 1], m[..., 2]))
+    s, u, t, conflict = _combine_planes(planes, tol=tol)
+    return np.stack([s, u, t], axis=-1), conflict
+
+
+def _combine_planes(planes, *, tol: float = 1e-12):
+    """Dempster's rule on masses given as (m_safe, m_unsafe, m_theta) planes."""
+    qs = qu = qt = None
+    for ms, mu, mt in planes:
+        bad = np.isnan(ms) | np.isnan(mu) | np.isnan(mt)
+        if bad.any():  # failed / inactive source: vacuous
+            ms, mu, mt = (np.where(bad, 0.0, ms), np.where(bad, 0.0, mu),
+                          np.where(bad, 1.0, mt))
+        if qs is None:
+            qs, qu, qt = ms + mt, mu + mt, np.array(mt, dtype=float)
+        else:
+            qs = qs * (ms + mt)
+            qu = qu * (mu + mt)
+            qt = qt * mt
+    s = qs - qt
+    u = qu - qt
+    conflict = np.clip(1.0 - s - u - qt, 0.0, 1.0)
+    norm = 1.0 - conflict
+    total = norm <= tol
+    if total.any():  # no normalised combination: vacuous, conflict 1 (no division by 0)
+        norm = np.where(total, 1.0, norm)
+        s = np.where(total, 0.0, s)
+        u = np.where(total, 0.0, u)
+        qt = np.where(total, 1.0, qt)
+        conflict = np.where(total, 1.0, conflict)
+    inv = 1.0 / norm
+    return s * inv, u * inv, qt * inv, conflict
+
+
+def _load_mapping(source=None) -> dict:
+    if source is None:
+        source = DATA_DIR / "evidential.toml"
+    if isinstance(source, Mapping):
+        return copy.deepcopy(dict(source))
+    with open(source, "rb") as fh:
+        return tomllib.load(fh)
+
+
+def _feature_mass(part, labels: Mapping, x):
+    """(m_safe, m_unsafe) of one feature: sum over labels of membership x label mass.
+
+    The memberships are piecewise linear on the partition's breakpoints and so is any
+    linear combination of them: evaluated exactly by ``np.interp`` on the breakpoints.
+    """
+    x = np.asarray(x, dtype=float)
+    if not hasattr(part, "points"):  # Boolean partition: degree = clipped value
+        mu = part.memberships(x, list(labels))
+        return (sum(mu[k] * float(v[0]) for k, v in labels.items()),
+                sum(mu[k] * float(v[1]) for k, v in labels.items()))
+    pts = part.points
+    at = part.memberships(pts, list(labels))
+    vs = sum(at[k] * float(v[0]) for k, v in labels.items())
+    vu = sum(at[k] * float(v[1]) for k, v in labels.items())
+    return _piecewise_linear(x, pts, vs), _piecewise_linear(x, pts, vu)
+
+
+def _piecewise_linear(x, pts, vals):
+    """Continuous piecewise-linear function through (pts, vals), constant outside.
+
+    A sum of clipped ramps over the segments where the value changes (cheaper than
+    ``np.interp``'s search for the few segments a partition has); NaN stays NaN.
+    """
+    out = np.full(x.shape, float(vals[0]))
+    for j in range(len(pts) - 1):
+        dv = float(vals[j + 1] - vals[j])
+        if dv == 0.0:
+            continue
+        a, b = float(pts[j]), float(pts[j + 1])
+        if b > a:
+            r = np.subtract(x, a)
+            r *= 1.0 / (b - a)
+            np.clip(r, 0.0, 1.0, out=r)
+        else:
+            r = (x >= a).astype(float)
+        r *= dv
+        out += r
+    out[np.isnan(x)] = np.nan
+    return out
+
+
+class EvidentialEngine:
+    """Dempster-Shafer safety assessment over a safety grid.
+
+    Parameters
+    ----------
+    score : {"betp", "eq15"}
+        BetP(safe) = ½[1 + m(safe) - m(unsafe)] (default) or the printed Eq. 15.
+    reliability : mapping, optional
+        Base reliability per sensor, overriding ``evidential.toml``.
+    use_certainty : bool
+        Multiply the base reliability by the fuzzy certainty of Tables 7-8.
+    mapping : path or mapping, optional
+        Replaces ``fusion/data/evidential.toml``.
+    fuzzy : FuzzyEngine, optional
+        Supplies the membership partitions and certainties (default ``FuzzyEngine()``).
+    """
+
+    def __init__(self, *, score: str = "betp", reliability: Mapping | None = None,
+                 use_certainty: bool = True, mapping=None, fuzzy: FuzzyEngine | None = None):
+        if score not in ("betp", "eq15"):
+            raise ConfigError(f"score: {score!r} is not allowed; expected 'betp' or 'eq15'")
+        self.score = score
+        self.use_certainty = bool(use_certainty)
+        self.mapping = _load_mapping(mapping)
+        self.fuzzy = fuzzy if fuzzy is not None else FuzzyEngine()
+        self.reliability = {s: float(self.mapping[s]["reliability"]) for s in
+                            ("radar", "camera", "lidar")}
+        for s, r in (reliability or {}).items():
+            if s not in self.reliability or not 0.0 <= float(r) <= 1.0:
+                raise ConfigError(f"reliability.{s}: {r!r} is not allowed; expected a sensor "
+                                  "in radar/camera/lidar and a number in [0, 1]")
+            self.reliability[s] = float(r)
+
+    def sensor_mass(self, sensor: str, features: Mapping, context=None, *, parts=None,
+                    tier=None):
+        """Undiscounted mass planes (m_safe, m_unsafe, m_theta); NaN where a feature is missing.
+
+        Returns None if the sensor's features are absent.
+        """
+        tier = context_tier(context, features) if tier is None else tier
+        parts = self.fuzzy.partitions(context, features) if parts is None else parts
+        table = self.mapping[sensor]
+        safe = unsafe = None
+        for var, name in _sensor_features(sensor, tier).items():
+            if features.get(name) is None:
+                return None
+            fs, fu = _feature_mass(parts[var], table[var], features[name])
+            safe = fs if safe is None else np.minimum(safe, fs)      # all features must agree
+            unsafe = fu if unsafe is None else np.maximum(unsafe, fu)  # one hazard suffices
+        return safe, unsafe, 1.0 - safe - unsafe
+
+    def assess_layers(self, features: Mapping, context: Mapping | None = None) -> dict:
+        """``score``, ``m_safe``, ``m_unsafe``, ``m_theta``, ``conflict`` layers (ny, nx).
+
+        Cells no sensor observed are vacuous (m_theta = 1); ``score`` is NaN there
+        (no evidence at all), like the other engines.
+        """
+        tier = context_tier(context, features)
+        parts = self.fuzzy.partitions(context, features)
+        shape = np.shape(next(iter(features.values())))
+        planes = []
+        seen = np.zeros(shape, dtype=bool)
+        for sensor in active_sensors(context, tier):
+            m = self.sensor_mass(sensor, features, context, parts=parts, tier=tier)
+            if m is None:
+                continue
+            r = self.reliability[sensor]
+            if self.use_certainty:
+                r = r * np.asarray(self.fuzzy.sensor_certainty(sensor, context, parts=parts))
+            seen |= ~np.isnan(m[2])
+            ds, du = r * m[0], r * m[1]          # Shafer discounting
+            planes.append((ds, du, 1.0 - ds - du))  # NaN stays NaN -> vacuous
+        if planes:
+            ms, mu, mt, conflict = _combine_planes(planes)
+        else:
+            ms, mu = np.zeros(shape), np.zeros(shape)
+            mt, conflict = np.ones(shape), np.zeros(shape)
+        if self.score == "betp":
+            s = 0.5 * (1.0 + ms - mu)          # BetP(safe) = m(safe) + m(Theta)/2
+        else:
+            s = 1.0 - 0.5 * (mu + ms)          # Eq. 15 as printed
+        s = np.where(seen, np.clip(s, 0.0, 1.0), np.nan)
+        return {"score": s, "m_safe": ms, "m_unsafe": mu, "m_theta": mt, "conflict": conflict}
+
+    def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
+        """Evidential safety score s_e (BetP by default), shape ``(ny, nx)``.
+
+        Reads the same ``context`` keys as :meth:`FuzzyEngine.assess` (tier, lander,
+        meta, certainty layers).
+        """
+        return self.assess_layers(features, context)["score"]
