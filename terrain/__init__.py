@@ -8,6 +8,9 @@
 
 from landsafe.terrain.analytic import AnalyticTerrain, flat, tilted
 from landsafe.terrain.catalogue import Catalogue, Crater, Hill, Ridge, Rock
+from landsafe.terrain.dem import DEMTerrain, dem_window, load_dem, save_dem
+from landsafe.terrain.mesh import export_mesh, mesh_window
+from landsafe.terrain.preview import write_preview
 from landsafe.terrain.spec import (
     CraterSpec,
     HillsSpec,
@@ -24,8 +27,9 @@ __all__ = [
     "AnalyticTerrain",
     "Catalogue",
     "Crater",
-    "GroundTruth",
     "CraterSpec",
+    "DEMTerrain",
+    "GroundTruth",
     "Hill",
     "HillsSpec",
     "LanderSpec",
@@ -37,8 +41,14 @@ __all__ = [
     "SafetyGrid",
     "Terrain",
     "TerrainSpec",
+    "dem_window",
+    "export_mesh",
     "flat",
     "ground_truth",
+    "load_dem",
     "load_spec",
+    "mesh_window",
+    "write_preview",
+    "save_dem",
     "tilted",
 ]
