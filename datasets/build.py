@@ -170,6 +170,7 @@ def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
                        error=f"{type(exc).__name__}: {exc}",
                        traceback=traceback.format_exc(limit=8))
         res["seconds"] = time.perf_counter() - t0
+        res["finished_at"] = time.time()
         res["pid"] = os.getpid()
         events = _STATE["events"]
         if events is not None:
@@ -191,6 +192,7 @@ class BuildReport:
     failed: list[dict] = field(default_factory=list)
     seconds: float = 0.0
     render_seconds: list[float] = field(default_factory=list)
+    finished_at: list[float] = field(default_factory=list)
     tiers: dict = field(default_factory=dict)
     splits: dict = field(default_factory=dict)
     backend: str = ""
@@ -198,6 +200,14 @@ class BuildReport:
     @property
     def frames_per_minute(self) -> float:
         return 60.0 * self.rendered / self.seconds if self.seconds > 0 else 0.0
+
+    def steady_frames_per_minute(self, warm: int) -> float:
+        """Frames per minute after the first ``warm`` samples finished (JIT warm-up excluded)."""
+        t = sorted(self.finished_at)
+        if len(t) <= warm or t[-1] <= t[warm - 1 if warm else 0]:
+            return float("nan")
+        start = t[warm - 1] if warm else t[0]
+        return 60.0 * (len(t) - max(warm, 1)) / (t[-1] - start)
 
     @property
     def complete(self) -> int:
@@ -491,6 +501,7 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
                 lines[res["sample"]] = res["line"]
                 report.rendered += 1
                 report.render_seconds.append(res["seconds"])
+                report.finished_at.append(res.get("finished_at", 0.0))
             else:
                 report.failed.append(res)
         ordered = [lines[t.sample_id] for t in tasks if t.sample_id in lines]

@@ -41,8 +41,9 @@ class StoredObservation:
 
     ``camera``, ``lidar_range``, ``lidar_intensity``, ``radar_range`` are
     float32 arrays (NaN = invalid / inactive), ``camera_counts`` uint16 or
-    None, ``meta`` the onboard-safe frame metadata. ``truth`` is scoring-only
-    and loaded only when accessed.
+    None, ``radar_waveform`` (rows, cols, n_bins) and ``radar_window_start``
+    or None, ``meta`` the onboard-safe frame metadata. ``truth`` is
+    scoring-only and loaded only when accessed.
     """
 
     camera: np.ndarray
@@ -51,11 +52,19 @@ class StoredObservation:
     lidar_intensity: np.ndarray
     radar_range: np.ndarray
     meta: dict
+    radar_waveform: np.ndarray | None = None
+    radar_window_start: np.ndarray | None = None
     _truth: Callable[[], dict] = field(repr=False, default=dict)
 
     @property
     def truth(self) -> dict:
         return self._truth()
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Onboard sensor arrays by name (``None`` entries left out)."""
+        names = ("camera", "camera_counts", "lidar_range", "lidar_intensity", "radar_range",
+                 "radar_waveform", "radar_window_start")
+        return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
 
 
 class CellLabels:
@@ -147,7 +156,7 @@ class Sample:
     def truth(self) -> dict:
         """Truth arrays (per sensor: true XYZ, hazard masks) and true values (pose...)."""
         layers = {s: self.layer(s) for s in self.layer_names if s.startswith("truth_")}
-        return join_truth(layers, self.meta.get("truth", {}))
+        return join_truth(layers, self.meta["layers"], self.meta.get("truth", {}))
 
     @cached_property
     def labels(self) -> CellLabels:

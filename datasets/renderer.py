@@ -221,7 +221,7 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
         The terrain's hazard catalogue, written once per terrain.
     """
     layers = observation_layers(observation)
-    t_layers, t_meta = truth_layers(getattr(observation, "truth", {}) or {})
+    t_layers, t_sources, t_meta = truth_layers(getattr(observation, "truth", {}) or {})
     layers.update(t_layers)
     layers.update(label_layers(labels))
     onboard = dict(observation.meta)
@@ -241,7 +241,7 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
         "onboard": onboard,
         "truth": {**t_meta, **(truth_meta or {})},
         "grid": grid,
-        "layers": layer_schema(layers),
+        "layers": layer_schema(layers, t_sources),
         "summary": label_summary(labels),
         **extra_meta,
     }
@@ -321,9 +321,9 @@ class MitsubaRenderer:
             "terrain_spec": terrain.spec.to_dict() if hasattr(terrain, "spec") else {},
             "descent_spec": descent.to_dict(),
         }
+        extra["labels_params"] = getattr(labels, "params", {})
         return assemble_sample(task, self.recipe, observation=obs, labels=labels,
-                               grid=grid.to_dict(), extra_meta=extra,
-                               truth_meta={"frame": frame.truth()}, catalogue=catalogue)
+                               grid=grid.to_dict(), extra_meta=extra, catalogue=catalogue)
 
 
 def _plain_dict(obj) -> dict:

@@ -16,7 +16,12 @@ order samples are rendered in, the number of workers or the backend::
             └── frame f           (k, 2 + d, 3 + f)   render_frame(..., seed=...)
                 ├── radar         (k, 2 + d, 3 + f, 0)
                 ├── camera        (k, 2 + d, 3 + f, 1)
-                └── lidar         (k, 2 + d, 3 + f, 2)
+                ├── lidar         (k, 2 + d, 3 + f, 2)
+                └── camera_sampler (k, 2 + d, 3 + f, 3)   Mitsuba's sampler seed
+
+The frame stream is handed to ``render_frame`` as a SeedSequence; its
+``spawn`` gives the four sensor streams above (landsafe.render.noise.STREAMS
+order), so the recorded seeds are the ones the renderer used.
 
 Terrains are numbered train first, then val, then test, so every terrain
 (and so every terrain seed) belongs to exactly one split.
@@ -31,7 +36,7 @@ import numpy as np
 __all__ = ["Stream", "terrain_stream", "descent_stream", "frame_stream", "SENSORS"]
 
 #: Sensor noise streams of a frame, in spawn-key order.
-SENSORS = ("radar", "camera", "lidar")
+SENSORS = ("radar", "camera", "lidar", "camera_sampler")
 
 
 @dataclass(frozen=True)

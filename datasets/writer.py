@@ -24,6 +24,7 @@ import numpy as np
 
 from landsafe.datasets.exr import write_exr
 from landsafe.datasets.io import atomic_write_bytes
+from landsafe.datasets.layers import image_channels
 
 __all__ = [
     "SampleData",
@@ -127,7 +128,7 @@ def encode_sample(data: SampleData) -> dict[str, bytes]:
     """
     files: dict[str, bytes] = {}
     with tempfile.TemporaryDirectory(prefix="landsafe-sample-") as tmp:
-        for stem, channels in sorted(data.layers.items()):
+        for stem, channels in sorted(image_channels(data.layers).items()):
             p = Path(tmp) / f"{stem}.exr"
             write_exr(p, channels)
             files[p.name] = p.read_bytes()

@@ -86,7 +86,12 @@ class FakeRenderer:
                   "sensors": {"camera": {"shape": [16, 16], "fov_deg": 10.0},
                               "lidar": {"shape": [8, 8], "fov_deg": 66.0},
                               "radar": {"shape": [4, 4], "fov_deg": 24.0}}},
-            truth={"pose": np.eye(4), "camera": {"xyz": xyz, "hazard": rng.random((16, 16)) < 0.2}},
+            radar_waveform=rng.random((4, 4, 32), dtype=np.float32),
+            radar_window_start=(radar - 3.0).astype(np.float32),
+            truth={"pose": np.eye(4), "altitude": task.altitude_m, "camera_points": xyz,
+                   "camera_true_range": np.linalg.norm(xyz, axis=-1),
+                   "hazards": {"camera": {"rock": rng.random((16, 16)) < 0.2}},
+                   "render": {"seeds": {"radar": [1, 2]}, "noise": True}},
         )
         slope = rng.random((cells, cells)) < 0.2
         rock = rng.random((cells, cells)) < 0.1

@@ -53,7 +53,7 @@ def test_build_writes_the_layout_and_checks_clean(built, tiny):
     sample = out / lines[0]["path"]
     assert sorted(p.name for p in sample.iterdir()) == [
         "SHA256SUMS", "camera.exr", "labels.exr", "lidar.exr", "meta.json", "radar.exr",
-        "truth_camera.exr"]
+        "radar_waveform.exr", "truth_camera.exr"]
     # sha256sum -c format, as the standard tool reads it
     res = subprocess.run(["sha256sum", "-c", "SHA256SUMS"], cwd=sample, capture_output=True)
     assert res.returncode == 0, res.stdout
@@ -86,16 +86,23 @@ def test_reader_returns_the_rendered_arrays(built, tiny):
         assert o.meta == json.loads(json.dumps(direct.meta["onboard"]))
         assert s.labels.safe.dtype == bool and s.labels.safe.shape == (8, 8)
         np.testing.assert_array_equal(s.labels.rock, direct.layers["labels"]["labels.rock"])
-        xyz = s.truth["camera"]["xyz"]
-        assert xyz.shape == (16, 16, 3)
-        np.testing.assert_array_equal(xyz[..., 2], direct.layers["truth_camera"]["xyz.Z"])
-        assert s.truth["camera"]["hazard"].dtype == bool
+        np.testing.assert_array_equal(o.radar_waveform, fake_obs_waveform(fake, task))
+        xyz = s.truth["camera_points"]
+        assert xyz.shape == (16, 16, 3) and xyz.dtype == np.float32
+        np.testing.assert_array_equal(xyz[..., 2], direct.layers["truth_camera"]["points.Z"])
+        assert s.truth["hazards"]["camera"]["rock"].dtype == bool
+        assert s.truth["altitude"] == task.altitude_m
+        assert s.truth["render"]["noise"] is True
         assert s.meta["seeds"] == json.loads(json.dumps(task.seeds()))
         assert s.meta["truth"]["pose"] == np.eye(4).tolist()
     item = ds.torch_view()[0]
     assert {"camera", "lidar_range", "labels_safe", "tier", "nav_pose"} <= set(item)
     assert all(isinstance(v, (np.ndarray, int, float, str)) for v in item.values())
     assert "torch" not in sys.modules
+
+
+def fake_obs_waveform(fake, task):
+    return fake.render(task).layers["radar_waveform"]["radar.waveform"]
 
 
 def test_no_terrain_in_two_splits(built):
