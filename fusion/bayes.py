@@ -24,7 +24,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError, LandsafeError
 
-from .certainty import context_tier
+from .certainty import apply_observed, context_tier
 
 __all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
            "TIER_FEATURES"]
@@ -263,13 +263,14 @@ class BayesEngine:
         return s
 
     def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
-        """s_p over the grid. Reads only ``context["tier"]``, which must be this model's."""
+        """s_p over the grid. Reads ``context["tier"]`` (must be this model's) and the
+        optional ``observed`` layer (False -> NaN)."""
         if context is not None:
             tier = context_tier(context, features)
             if tier != self.tier:
                 raise ConfigError(f"context.tier: {tier} is not allowed for a tier-{self.tier}"
                                   " BayesEngine; use TieredBayes for several tiers")
-        return self.predict_safety(features)
+        return apply_observed(self.predict_safety(features), context)
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict:
@@ -356,7 +357,7 @@ class TieredBayes:
 
     def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
         """s_p with the model of ``context["tier"]`` (else inferred from the features)."""
-        return self.model(context_tier(context, features)).predict_safety(features)
+        return self.model(context_tier(context, features)).assess(features, context)
 
     def to_dict(self) -> dict:
         return {"schema": TIERED_SCHEMA, "schema_version": SCHEMA_VERSION,

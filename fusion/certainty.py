@@ -29,8 +29,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["SENSORS", "active_sensors", "certainty_inputs", "context_layer", "context_meta",
-           "context_tier"]
+__all__ = ["SENSORS", "active_sensors", "apply_observed", "certainty_inputs", "context_layer",
+           "context_meta", "context_tier"]
 
 SENSORS = ("radar", "camera", "lidar")
 _TIER_SENSORS = {1: ("radar",), 2: ("radar", "camera"), 3: ("radar", "camera", "lidar")}
@@ -83,6 +83,14 @@ def active_sensors(context: Mapping | None, tier: int) -> tuple:
     if active is None:
         return sensors
     return tuple(s for s in sensors if s in set(active))
+
+
+def apply_observed(score, context):
+    """NaN where ``context["observed"]`` (bool layer, if given) is False."""
+    obs = context_layer(context, "observed")
+    if obs is None:
+        return score
+    return np.where(np.asarray(obs, dtype=bool), score, np.nan)
 
 
 def _range_norm(context, sensor):

@@ -21,7 +21,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError, LandsafeError
 
-from .certainty import active_sensors, context_tier
+from .certainty import active_sensors, apply_observed, context_tier
 from .fuzzy import FuzzyEngine, _sensor_features
 from .membership import DATA_DIR
 
@@ -88,37 +88,48 @@ def dempster_combine(*masses, tol: float = 1e-12, validate: bool = True):
         if m.shape[-1:] != (3,):
             raise LandsafeError(f"dempster_combine: mass {k} has shape {m.shape}; expected "
                                 "(..., 3) = (m_safe, m_unsafe, m_theta)")
-        if validate and ((m < -1e-9).any() or (np.abs(m.sum(axis=-1) - 1.0) > 1e-6).any()):
-            raise LandsafeError(f"dempster_combine: mass {k} has negative entries or does "
-                                "not sum to 1")
-        planes.append((m[..., 0], m[..., 1], m[..., 2]))
+        ms, mu, mt = m[..., 0], m[..., 1], m[..., 2]
+        if validate and m.size:
+            dev = ms + mu
+            dev += mt
+            dev -= 1.0
+            if np.nanmin(m, initial=0.0) < -1e-9 or np.nanmax(np.abs(dev), initial=0.0) > 1e-6:
+                raise LandsafeError(f"dempster_combine: mass {k} has negative entries or does "
+                                    "not sum to 1")
+        planes.append((ms, mu, mt))
     s, u, t, conflict = _combine_planes(planes, tol=tol)
     return np.stack([s, u, t], axis=-1), conflict
 
 
 def _combine_planes(planes, *, tol: float = 1e-12):
-    """Dempster's rule on masses given as (m_safe, m_unsafe, m_theta) planes."""
+    """Dempster's rule on masses given as (m_safe, m_unsafe, m_theta) planes.
+
+    Assumes each source sums to 1, so q(safe) = 1 - m_unsafe, q(unsafe) = 1 - m_safe.
+    """
     qs = qu = qt = None
     for ms, mu, mt in planes:
-        bad = np.isnan(ms) | np.isnan(mu) | np.isnan(mt)
+        bad = np.isnan(mt)
         if bad.any():  # failed / inactive source: vacuous
             ms, mu, mt = (np.where(bad, 0.0, ms), np.where(bad, 0.0, mu),
                           np.where(bad, 1.0, mt))
         if qs is None:
-            qs, qu, qt = ms + mt, mu + mt, np.array(mt, dtype=float)
+            qs, qu = np.array(1.0 - mu, dtype=float), np.array(1.0 - ms, dtype=float)
+            qt = np.array(mt, dtype=float)
         else:
-            qs = qs * (ms + mt)
-            qu = qu * (mu + mt)
+            qs *= 1.0 - mu
+            qu *= 1.0 - ms
             qt = qt * mt
-    s = qs - qt
-    u = qu - qt
-    conflict = np.clip(1.0 - s - u - qt, 0.0, 1.0)
-    norm = 1.0 - conflict
+    s = qs
+    s -= qt
+    u = qu
+    u -= qt
+    norm = s + u
+    norm += qt                     # 1 - K
     total = norm <= tol
-    if total.any():  # no normalised combination: vacuous, conflict 1 (no division by 0)
+    conflict = np.clip(1.0 - norm, 0.0, 1.0)
+    if np.any(total):  # no normalised combination: vacuous, conflict 1 (no division by 0)
         norm = np.where(total, 1.0, norm)
-        s = np.where(total, 0.0, s)
-        u = np.where(total, 0.0, u)
+        s, u = np.where(total, 0.0, s), np.where(total, 0.0, u)
         qt = np.where(total, 1.0, qt)
         conflict = np.where(total, 1.0, conflict)
     inv = 1.0 / norm
@@ -137,43 +148,29 @@ def _load_mapping(source=None) -> dict:
 def _feature_mass(part, labels: Mapping, x):
     """(m_safe, m_unsafe) of one feature: sum over labels of membership x label mass.
 
-    The memberships are piecewise linear on the partition's breakpoints and so is any
-    linear combination of them: evaluated exactly by ``np.interp`` on the breakpoints.
+    With a Ruspini partition, sum_k v_k mu_k(x) = v_0 + sum_j (v_{j+1} - v_j) r_j(x)
+    over the partition's ramps r_j, which are computed once for both masses.
     """
     x = np.asarray(x, dtype=float)
-    if not hasattr(part, "points"):  # Boolean partition: degree = clipped value
+    if not hasattr(part, "ramps"):  # Boolean partition: degree = clipped value
         mu = part.memberships(x, list(labels))
         return (sum(mu[k] * float(v[0]) for k, v in labels.items()),
                 sum(mu[k] * float(v[1]) for k, v in labels.items()))
-    pts = part.points
-    at = part.memberships(pts, list(labels))
-    vs = sum(at[k] * float(v[0]) for k, v in labels.items())
-    vu = sum(at[k] * float(v[1]) for k, v in labels.items())
-    return _piecewise_linear(x, pts, vs), _piecewise_linear(x, pts, vu)
-
-
-def _piecewise_linear(x, pts, vals):
-    """Continuous piecewise-linear function through (pts, vals), constant outside.
-
-    A sum of clipped ramps over the segments where the value changes (cheaper than
-    ``np.interp``'s search for the few segments a partition has); NaN stays NaN.
-    """
-    out = np.full(x.shape, float(vals[0]))
-    for j in range(len(pts) - 1):
-        dv = float(vals[j + 1] - vals[j])
-        if dv == 0.0:
-            continue
-        a, b = float(pts[j]), float(pts[j + 1])
-        if b > a:
-            r = np.subtract(x, a)
-            r *= 1.0 / (b - a)
-            np.clip(r, 0.0, 1.0, out=r)
-        else:
-            r = (x >= a).astype(float)
-        r *= dv
-        out += r
-    out[np.isnan(x)] = np.nan
-    return out
+    unknown = [k for k in labels if k not in part.labels]
+    if unknown:
+        raise ConfigError(f"evidential mapping: unknown label(s) {unknown} for "
+                          f"{part.name!r}; allowed: {list(part.labels)}")
+    ramps = part.ramps(x)
+    out = []
+    for col in (0, 1):
+        v = [float(labels[k][col]) if k in labels else 0.0 for k in part.labels]
+        acc = np.full(x.shape, v[0])
+        for j, r in enumerate(ramps):
+            dv = v[j + 1] - v[j]
+            if dv:
+                acc += dv * r
+        out.append(acc)
+    return out[0], out[1]
 
 
 class EvidentialEngine:
@@ -257,7 +254,7 @@ class EvidentialEngine:
             s = 0.5 * (1.0 + ms - mu)          # BetP(safe) = m(safe) + m(Theta)/2
         else:
             s = 1.0 - 0.5 * (mu + ms)          # Eq. 15 as printed
-        s = np.where(seen, np.clip(s, 0.0, 1.0), np.nan)
+        s = apply_observed(np.where(seen, np.clip(s, 0.0, 1.0), np.nan), context)
         return {"score": s, "m_safe": ms, "m_unsafe": mu, "m_theta": mt, "conflict": conflict}
 
     def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:

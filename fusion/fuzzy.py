@@ -23,7 +23,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError
 
-from .certainty import active_sensors, certainty_inputs, context_tier
+from .certainty import active_sensors, apply_observed, certainty_inputs, context_tier
 from .membership import load_membership, resolve_partition
 from .rules import NORMS, load_rule_tables
 
@@ -198,15 +198,18 @@ class FuzzyEngine:
             beta = self.sensor_certainty(sensor, context, parts=parts) if self.use_certainty \
                 else 1.0
             beta = np.broadcast_to(np.asarray(beta, dtype=float), shape)
-            ok = np.isfinite(s)  # beta = 0 where the sensor has no data (Eq. 9)
+            ok = ~np.isnan(s)  # beta = 0 where the sensor has no data (Eq. 9)
             b = np.where(ok, beta, 0.0)
-            num += np.where(ok, b * np.where(ok, s, 0.0), 0.0)
+            b0 = np.where(ok, s, 0.0)
+            b0 *= b
+            num += b0
             den += b
             layers[f"s_{sensor}"] = s
             layers[f"beta_{sensor}"] = beta
         with np.errstate(invalid="ignore", divide="ignore"):
-            score = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)  # Eq. 9
-        layers["score"] = np.clip(score, 0.0, 1.0)
+            score = np.asarray(np.divide(num, den))  # Eq. 9; 0/0 (no sensor has data) -> NaN
+        np.clip(score, 0.0, 1.0, out=score)
+        layers["score"] = apply_observed(score, context)
         return layers
 
     def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
@@ -216,7 +219,7 @@ class FuzzyEngine:
         ``context["lander"]`` (slope / rock limits scale the breakpoints),
         ``context["meta"]`` (``active``, ``altitude``, ``sun``, ``angular_rate``,
         ``sensors.<name>.range_min/max``) and the optional layers listed in
-        :mod:`landsafe.fusion.certainty`.
+        :mod:`landsafe.fusion.certainty` (``observed`` = False -> NaN).
         """
         return self.assess_layers(features, context)["score"]
 

@@ -132,9 +132,20 @@ class Partition:
     def _ramp(self, x, j):
         a, b = self.points[2 * j], self.points[2 * j + 1]
         if b > a:
-            return np.clip((x - a) * (1.0 / (b - a)), 0.0, 1.0)
+            r = np.array(x - a, dtype=float)  # always an ndarray (0-d for scalars)
+            r *= 1.0 / (b - a)
+            return np.clip(r, 0.0, 1.0, out=r)
         r = (x >= a).astype(float)
         return np.where(np.isnan(x), np.nan, r)
+
+    def ramps(self, x) -> list:
+        """The ``len(labels) - 1`` ramps r_j (0 -> 1 over [points[2j], points[2j+1]]).
+
+        Label memberships are ``1 - r_0``, ``r_{k-1} - r_k`` and ``r_{n-2}``, so any
+        linear combination ``sum_k v_k mu_k = v_0 + sum_j (v_{j+1} - v_j) r_j``.
+        """
+        x = np.asarray(x, dtype=float)
+        return [self._ramp(x, j) for j in range(len(self.labels) - 1)]
 
     def memberships(self, x, labels=None) -> dict:
         """Membership of ``x`` (any shape) in each of ``labels`` (default all).

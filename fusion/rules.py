@@ -99,10 +99,10 @@ class RuleTable:
         out = []
         for r in self.rules:
             vals = [memberships[v][lab] for v, lab in r.terms.items()]
-            f = vals[0]
             join = t if r.op == "and" else s
+            f = vals[0]
             for v in vals[1:]:
-                f = join(f, v)
+                f = join(f, v)  # a new array each time: membership arrays stay untouched
             out.append(f)
         return out
 
@@ -111,15 +111,21 @@ class RuleTable:
         """Defuzzified output. Cells where no rule fires (or inputs are NaN) give NaN."""
         fire = self.firing(memberships, tnorm=tnorm)
         if defuzz == "weighted":
-            num = None
-            den = None
+            # firing per consequent, then sum_l c_l w_l / sum_l w_l (zero-order Sugeno)
+            per: dict = {}
             for r, f in zip(self.rules, fire, strict=True):
-                c = self.outputs[r.then]["centre"]
-                num = f * c if num is None else num + f * c
-                den = f if den is None else den + f
+                per[r.then] = f if r.then not in per else per[r.then] + f
+            num = den = None
+            for lab, w in per.items():
+                den = w if den is None else den + w
+                c = float(self.outputs[lab]["centre"])
+                if c != 0.0:
+                    t = w if c == 1.0 else w * c
+                    num = t if num is None else num + t
+            if num is None:
+                num = np.zeros_like(den)
             with np.errstate(invalid="ignore", divide="ignore"):
-                out = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.nan)
-            return out
+                return np.divide(num, den)   # 0 / 0 (no rule fired) or NaN input -> NaN
         if defuzz == "centroid":
             return self._centroid(fire, resolution)
         raise ConfigError(f"defuzz: {defuzz!r} is not allowed; expected 'weighted' or "
