@@ -6,7 +6,7 @@ bounding box. Two generators yield those pairs in chunks of bounded size:
 
 * :func:`pairs_points` - any points. Discs are grouped into levels by size;
   each level bins its discs into a uniform grid of square cells (side a
-  power of two >= the disc diameter, so a disc touches at most 2 x 2 cells),
+  power of two >= the disc radius, so a disc touches at most 3 x 3 cells),
   stored as a dense CSR table; each point looks up its cell. Work is
   ~ points in the discs' bounding region + pairs.
 * :func:`pairs_grid` - points on an axis-aligned grid given by increasing 1-D
@@ -96,7 +96,7 @@ def pairs_points(px: np.ndarray, py: np.ndarray, cx: np.ndarray, cy: np.ndarray,
     """
     if cx.size == 0 or px.size == 0:
         return
-    level = np.ceil(np.log2(np.maximum(2.0 * radius, 1e-6))).astype(np.int64)
+    level = np.ceil(np.log2(np.maximum(radius, 1e-6))).astype(np.int64)
     for lev in np.unique(level):
         dsel = np.flatnonzero(level == lev)
         dcx, dcy, dr = cx[dsel], cy[dsel], radius[dsel]
@@ -110,15 +110,16 @@ def pairs_points(px: np.ndarray, py: np.ndarray, cx: np.ndarray, cy: np.ndarray,
             cell *= 2.0
         ncx = int((xmax - xmin) // cell) + 1
         ncy = int((ymax - ymin) // cell) + 1
-        # Each disc enters every cell its bounding box touches (<= 2 x 2).
+        # Each disc enters every cell its bounding box touches (<= 3 x 3).
         i0 = np.clip(((dcx - dr - xmin) // cell).astype(np.int64), 0, ncx - 1)
         i1 = np.clip(((dcx + dr - xmin) // cell).astype(np.int64), 0, ncx - 1)
         j0 = np.clip(((dcy - dr - ymin) // cell).astype(np.int64), 0, ncy - 1)
         j1 = np.clip(((dcy + dr - ymin) // cell).astype(np.int64), 0, ncy - 1)
         cells, discs = [], []
-        for ii, jj in ((i0, j0), (i1, j0), (i0, j1), (i1, j1)):
-            cells.append(ii * ncy + jj)
-            discs.append(np.arange(dsel.size))
+        for di in range(3):
+            for dj in range(3):
+                cells.append(np.minimum(i0 + di, i1) * ncy + np.minimum(j0 + dj, j1))
+                discs.append(np.arange(dsel.size))
         cells = np.concatenate(cells)
         discs = np.concatenate(discs)
         key = np.unique(cells * dsel.size + discs)  # drop duplicate (cell, disc)

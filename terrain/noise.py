@@ -109,7 +109,8 @@ def gradient_noise(x, y, *, seed: int = 0) -> np.ndarray:
     return out.reshape(shape)
 
 
-def gradient_noise_grid(xs, ys, *, seed: int = 0) -> np.ndarray:
+def gradient_noise_grid(xs, ys, *, seed: int = 0, scale: float = 1.0,
+                        out: np.ndarray | None = None) -> np.ndarray:
     """Gradient noise on the grid ``ys[:, None] x xs[None, :]`` (lattice units).
 
     Same values as ``gradient_noise(xs[None, :], ys[:, None])`` (to rounding).
@@ -138,8 +139,8 @@ def gradient_noise_grid(xs, ys, *, seed: int = 0) -> np.ndarray:
     ux = np.unique(np.concatenate([ix, ix + 1]))
     uy = np.unique(np.concatenate([iy, iy + 1]))
     k = _gradient_index(ux[None, :], uy[:, None], s)
-    gx = _GX[k]  # (len(uy), len(ux))
-    gy = _GY[k]
+    gx = scale * _GX[k]  # (len(uy), len(ux))
+    gy = scale * _GY[k]
     u = _fade(fx)
     v = _fade(fy)
     c0 = np.searchsorted(ux, ix)
@@ -151,14 +152,19 @@ def gradient_noise_grid(xs, ys, *, seed: int = 0) -> np.ndarray:
     jr1 = np.searchsorted(uy, iy + 1)
     w0 = (1.0 - v)[:, None]
     w1 = v[:, None]
-    out = np.empty((ys.size, xs.size), dtype=np.float64)
+    accumulate = out is not None
+    if out is None:
+        out = np.empty((ys.size, xs.size), dtype=np.float64)
     rows = max(1, _CHUNK // max(1, xs.size))
     for a in range(0, ys.size, rows):
         sl = slice(a, a + rows)
         j = jr[sl]
         j1 = jr1[sl]
         o = out[sl]
-        np.multiply(w0[sl], ha[j], out=o)
+        if accumulate:
+            o += w0[sl] * ha[j]
+        else:
+            np.multiply(w0[sl], ha[j], out=o)
         o += (w0[sl] * fy[sl, None]) * hb[j]
         o += w1[sl] * ha[j1]
         o += (w1[sl] * (fy[sl, None] - 1.0)) * hb[j1]
@@ -208,7 +214,7 @@ def fbm_grid(xs, ys, plan) -> np.ndarray:
         # Lattice nodes touched (upper bound: distinct cells x 2 per axis).
         nodes = (np.unique(np.floor(gx)).size + 1) * (np.unique(np.floor(gy)).size + 1)
         if nodes <= 0.3 * out.size:
-            out += amp * gradient_noise_grid(gx, gy, seed=s)
+            gradient_noise_grid(gx, gy, seed=s, scale=amp, out=out)
         else:
             out += amp * gradient_noise(gx[None, :], gy[:, None], seed=s)
     return out

@@ -134,6 +134,15 @@ class Terrain(SurfaceBase):
                                        ridges=ridges)
             self._build_tables()
 
+    def to_dict(self) -> dict:
+        """``{"kind", "seed", "spec"}``: everything needed to rebuild this terrain (JSON-able)."""
+        return {"kind": "procedural", "seed": self.seed, "spec": self.spec.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Terrain:
+        """Rebuild from :meth:`to_dict` output."""
+        return cls(TerrainSpec.from_mapping(data.get("spec", {})), seed=int(data.get("seed", 0)))
+
     def __repr__(self) -> str:
         c = self.catalogue
         return (f"Terrain(seed={self.seed}, craters={len(c.craters)}, rocks={len(c.rocks)}, "

@@ -38,6 +38,9 @@ def test_determinism_same_seed_same_bytes():
     assert np.array_equal(ha, b.height(x[None, :], y[:, None]))
     assert a.catalogue == b.catalogue
     assert not np.allclose(ha, c.height(x[None, :], y[:, None]))
+    # The recorded recipe (JSON) rebuilds the same terrain.
+    d = Terrain.from_dict(json.loads(json.dumps(a.to_dict())))
+    assert np.array_equal(ha, d.height(x[None, :], y[:, None]))
 
 
 def test_same_point_on_different_windows_and_resolutions(terrain):
@@ -203,3 +206,29 @@ def test_spec_toml_and_errors(tmp_path):
         NoiseSpec(min_wavelength_m=10.0, max_wavelength_m=1.0)
     with pytest.raises(ConfigError, match="rocks.burial_max"):
         RockSpec(burial_max=1.5)
+
+
+@pytest.mark.parametrize("which", ["points", "grid"])
+def test_spatial_index_finds_every_point_inside_every_disc(which):
+    from landsafe.terrain.index import pairs_grid, pairs_points
+
+    rng = np.random.default_rng(5)
+    n = 300
+    cx = rng.uniform(-50, 50, n)
+    cy = rng.uniform(-50, 50, n)
+    r = np.exp(rng.uniform(np.log(0.1), np.log(20), n))  # many size levels
+    xs = np.linspace(-60, 60, 157)
+    ys = np.linspace(-55, 58, 131)
+    px = np.broadcast_to(xs[None, :], (ys.size, xs.size)).ravel()
+    py = np.broadcast_to(ys[:, None], (ys.size, xs.size)).ravel()
+    gen = pairs_points(px, py, cx, cy, r) if which == "points" else pairs_grid(xs, ys, cx, cy, r)
+    found = set()
+    total = 0
+    for p, d in gen:
+        total += p.size
+        found.update(zip(p.tolist(), d.tolist(), strict=True))
+    inside = np.hypot(px[:, None] - cx[None, :], py[:, None] - cy[None, :]) < r[None, :]
+    truth = set(zip(*np.nonzero(inside), strict=True))
+    assert truth <= found  # nothing missed
+    assert total == len(found)  # no duplicate pairs
+    assert total < 5 * len(truth) + 1000  # and not points x discs
