@@ -1,0 +1,423 @@
+"""Descent trajectories: altitude schedule, drift, attitude jitter, navigation error.
+
+A :class:`Descent` is a list of :class:`Frame` objects, each with the true
+pose (world-from-sensor, 4x4, see :mod:`landsafe.render.geometry`) used to
+render, and a navigation pose (the true pose plus a configurable error) that
+is the only pose onboard code may see (:func:`frame_meta`).
+
+Altitude schedule (altitude above the ground at the target, ``ground_z``):
+
+1. parachute: constant vertical speed ``parachute_speed`` from
+   ``start_altitude`` down to ``powered_altitude``;
+2. powered descent: constant deceleration from ``parachute_speed`` to
+   ``touchdown_speed`` reached at altitude 0.
+
+Lateral motion: during the parachute phase the lander drifts with the wind
+(``drift_speed`` in a random direction); at powered-descent ignition it is
+``divert_m`` from the target (random direction) and the powered phase steers
+it onto the target along a smooth-step path, so touchdown is over the target.
+
+Attitude: roll and pitch (``tilt`` of :func:`nadir_pose`) are each the sum of
+two sinusoids of random period in ``[jitter_period_min_s,
+jitter_period_max_s]`` and phase, scaled so the off-nadir angle stays below
+``jitter_deg``; yaw is ``yaw_deg`` plus a slow sinusoid of amplitude
+``yaw_jitter_deg``. The angular rate is the body-frame rate of that motion.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from landsafe.render.geometry import NADIR, rotation_matrix
+from landsafe.render.sensors import SensorRig
+from landsafe.terrain.config import ConfigError, bounds, from_mapping, to_mapping, validate
+
+__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta", "frame_grid", "footprint_side"]
+
+
+@dataclass(frozen=True)
+class DescentSpec:
+    """Parameters of a descent (metres, seconds, degrees at the edges)."""
+
+    start_altitude: float = field(default=10000.0, metadata=bounds(1.0, 1e6))
+    parachute_speed: float = field(default=75.0, metadata=bounds(0.1, 1e4, doc="m/s"))
+    powered_altitude: float = field(default=1500.0, metadata=bounds(1.0, 1e6))
+    touchdown_speed: float = field(default=0.75, metadata=bounds(0.0, 1e4, doc="m/s"))
+    end_altitude: float = field(default=3.0, metadata=bounds(0.0, 1e6, doc="last frame"))
+    drift_speed: float = field(default=6.0, metadata=bounds(0.0, 1e3, doc="wind drift m/s"))
+    divert_m: float = field(default=100.0, metadata=bounds(0.0, 1e5))
+    jitter_deg: float = field(default=3.0, metadata=bounds(0.0, 45.0, doc="max off-nadir"))
+    jitter_period_min_s: float = field(default=4.0, metadata=bounds(0.01, 1e4))
+    jitter_period_max_s: float = field(default=20.0, metadata=bounds(0.01, 1e4))
+    yaw_deg: float = field(default=0.0, metadata=bounds(-360.0, 360.0))
+    yaw_jitter_deg: float = field(default=2.0, metadata=bounds(0.0, 180.0))
+    frame_interval_s: float = field(default=5.0, metadata=bounds(1e-3, 1e4))
+    frame_altitudes: tuple[float, ...] = ()
+    nav_position_sigma_m: float = field(default=1.0, metadata=bounds(0.0, 1e5))
+    nav_position_sigma_frac: float = field(
+        default=0.001, metadata=bounds(0.0, 1.0, doc="extra sigma per metre of altitude")
+    )
+    nav_altitude_sigma_frac: float = field(default=0.002, metadata=bounds(0.0, 1.0))
+    nav_attitude_sigma_deg: float = field(default=0.05, metadata=bounds(0.0, 45.0))
+    gyro_sigma_dps: float = field(default=0.01, metadata=bounds(0.0, 100.0))
+
+    def __post_init__(self):
+        object.__setattr__(self, "frame_altitudes", tuple(float(a) for a in self.frame_altitudes))
+        validate(self, _path="descent")
+        if self.powered_altitude > self.start_altitude:
+            raise ConfigError(
+                f"descent.powered_altitude = {self.powered_altitude!r}: expected <= "
+                f"start_altitude = {self.start_altitude!r}"
+            )
+        if self.touchdown_speed >= self.parachute_speed:
+            raise ConfigError(
+                f"descent.touchdown_speed = {self.touchdown_speed!r}: expected below "
+                f"parachute_speed = {self.parachute_speed!r}"
+            )
+        if self.jitter_period_min_s > self.jitter_period_max_s:
+            raise ConfigError(
+                f"descent.jitter_period_min_s = {self.jitter_period_min_s!r}: expected <= "
+                f"jitter_period_max_s = {self.jitter_period_max_s!r}"
+            )
+        for i, a in enumerate(self.frame_altitudes):
+            if not 0.0 <= a <= self.start_altitude:
+                raise ConfigError(
+                    f"descent.frame_altitudes[{i}] = {a!r}: expected a number in "
+                    f"[0, start_altitude = {self.start_altitude}]"
+                )
+
+    def to_dict(self) -> dict:
+        return to_mapping(self)
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One sensor frame of a descent.
+
+    Attributes
+    ----------
+    index, time : int, float (s since the start of the descent)
+    altitude : float
+        True altitude above ``ground_z`` (the ground at the target), m.
+    tier : int
+        1, 2 or 3 (Table 2), from the true altitude.
+    pose : ndarray (4, 4)
+        True world-from-sensor pose (used to render; truth).
+    nav_pose : ndarray (4, 4)
+        Navigation estimate of ``pose`` (onboard-safe).
+    active : tuple of str
+        Active sensors (Table 2).
+    angular_rate : ndarray (3,)
+        True body-frame (sensor-frame) angular rate, rad/s.
+    nav_angular_rate : ndarray (3,)
+        IMU estimate of ``angular_rate`` (onboard-safe).
+    nav_altitude : float
+        Navigation (altimeter) estimate of ``altitude`` (onboard-safe).
+    velocity : ndarray (3,)
+        True velocity, terrain frame, m/s.
+    """
+
+    index: int
+    time: float
+    altitude: float
+    tier: int
+    pose: np.ndarray
+    nav_pose: np.ndarray
+    active: tuple[str, ...]
+    angular_rate: np.ndarray
+    nav_angular_rate: np.ndarray
+    nav_altitude: float
+    velocity: np.ndarray
+    ground_z: float = 0.0
+
+    def truth(self) -> dict:
+        """True state of the frame (JSON-able; scoring only)."""
+        return {
+            "pose": self.pose.tolist(),
+            "altitude": self.altitude,
+            "angular_rate": self.angular_rate.tolist(),
+            "velocity": self.velocity.tolist(),
+            "ground_z": self.ground_z,
+        }
+
+
+def _smoothstep(s):
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+def _vee(m: np.ndarray) -> np.ndarray:
+    return np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) * 0.5
+
+
+def _small_rotation(v: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector ``v`` (radians), Rodrigues."""
+    th = float(np.linalg.norm(v))
+    if th == 0.0:
+        return np.eye(3)
+    k = v / th
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * kx @ kx
+
+
+class Descent:
+    """A seeded descent from ``start_altitude`` to touchdown over ``target``.
+
+    Parameters
+    ----------
+    spec : DescentSpec or mapping, optional
+        Trajectory parameters; keyword overrides of its fields may also be
+        given directly (``Descent(frame_altitudes=[9000, 3000, 500])``).
+    target : (x, y)
+        Touchdown point, terrain frame, m.
+    ground_z : float
+        Ground height at the target (altitudes are above it), m.
+    rig : SensorRig, optional
+        Gives the tiers and active sensors of each frame.
+    seed : int or numpy.random.SeedSequence
+        Root seed; child streams ``trajectory`` and ``navigation`` are spawned
+        from it and recorded in :attr:`seeds`.
+
+    Attributes
+    ----------
+    frames : list of Frame
+    seeds : dict of name -> entropy/spawn key
+    """
+
+    def __init__(self, spec=None, *, target=(0.0, 0.0), ground_z=0.0, rig=None, seed=0,
+                 **overrides):
+        if spec is None:
+            spec = DescentSpec()
+        elif not isinstance(spec, DescentSpec):
+            spec = from_mapping(DescentSpec, spec)
+        if overrides:
+            spec = from_mapping(DescentSpec, {**to_mapping(spec), **overrides})
+        self.spec = spec
+        self.target = np.asarray(target, dtype=float).reshape(2)
+        self.ground_z = float(ground_z)
+        self.rig = rig if rig is not None else SensorRig()
+        ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        traj_ss, nav_ss = ss.spawn(2)
+        self.seeds = {
+            "root": {"entropy": ss.entropy, "spawn_key": list(ss.spawn_key)},
+            "trajectory": {"entropy": ss.entropy, "spawn_key": list(traj_ss.spawn_key)},
+            "navigation": {"entropy": ss.entropy, "spawn_key": list(nav_ss.spawn_key)},
+        }
+        rng = np.random.default_rng(traj_ss)
+        self._init_motion(rng)
+        self.frames = self._make_frames(np.random.default_rng(nav_ss))
+
+    # -- altitude schedule ------------------------------------------------
+    @property
+    def powered_start_time(self) -> float:
+        s = self.spec
+        return (s.start_altitude - s.powered_altitude) / s.parachute_speed
+
+    @property
+    def deceleration(self) -> float:
+        s = self.spec
+        return (s.parachute_speed**2 - s.touchdown_speed**2) / (2.0 * s.powered_altitude)
+
+    @property
+    def touchdown_time(self) -> float:
+        s = self.spec
+        return self.powered_start_time + (s.parachute_speed - s.touchdown_speed) / self.deceleration
+
+    def altitude(self, t):
+        """Altitude above ground at time ``t`` (s), metres."""
+        s = self.spec
+        t = np.asarray(t, dtype=float)
+        t1 = self.powered_start_time
+        tau = np.clip(t - t1, 0.0, self.touchdown_time - t1)
+        para = s.start_altitude - s.parachute_speed * np.minimum(t, t1)
+        powered = s.powered_altitude - s.parachute_speed * tau + 0.5 * self.deceleration * tau**2
+        return np.where(t <= t1, para, powered)
+
+    def time_at(self, altitude: float) -> float:
+        """Inverse of :meth:`altitude`."""
+        s = self.spec
+        if altitude >= s.powered_altitude:
+            return (s.start_altitude - altitude) / s.parachute_speed
+        a, v = self.deceleration, s.parachute_speed
+        # powered_altitude - v tau + a tau^2 / 2 = altitude, smaller root
+        disc = max(v * v - 2.0 * a * (s.powered_altitude - altitude), 0.0)
+        return self.powered_start_time + (v - math.sqrt(disc)) / a
+
+    # -- lateral and attitude motion ----------------------------------------
+    def _init_motion(self, rng):
+        s = self.spec
+        ang = rng.uniform(0, 2 * np.pi, size=2)
+        self._wind = s.drift_speed * np.array([math.cos(ang[0]), math.sin(ang[0])])
+        self._divert = s.divert_m * np.array([math.cos(ang[1]), math.sin(ang[1])])
+        lo, hi = s.jitter_period_min_s, s.jitter_period_max_s
+        self._jit_w = 2 * np.pi / rng.uniform(lo, hi, size=(2, 2))  # (axis, component)
+        self._jit_p = rng.uniform(0, 2 * np.pi, size=(2, 2))
+        self._yaw_w = 2 * np.pi / rng.uniform(lo * 2, hi * 2)
+        self._yaw_p = rng.uniform(0, 2 * np.pi)
+
+    def position(self, t) -> np.ndarray:
+        """True sensor position at time ``t`` (scalar), terrain frame, m."""
+        t = float(t)
+        t1 = self.powered_start_time
+        if t <= t1:
+            off = self._divert + self._wind * (t - t1)
+        else:
+            off = self._divert * (1.0 - _smoothstep((t - t1) / (self.touchdown_time - t1)))
+        z = self.ground_z + float(self.altitude(t))
+        return np.array([self.target[0] + off[0], self.target[1] + off[1], z])
+
+    def rotation(self, t: float) -> np.ndarray:
+        """True world-from-sensor rotation at time ``t``."""
+        s = self.spec
+        amp = math.radians(s.jitter_deg) / (2.0 * math.sqrt(2.0))
+        tilt = amp * np.sin(self._jit_w * t + self._jit_p).sum(axis=1)
+        yaw = math.radians(s.yaw_deg) + math.radians(s.yaw_jitter_deg) * math.sin(
+            self._yaw_w * t + self._yaw_p
+        )
+        return rotation_matrix(tilt[0], tilt[1], yaw) @ NADIR
+
+    def pose(self, t: float) -> np.ndarray:
+        p = np.eye(4)
+        p[:3, :3] = self.rotation(t)
+        p[:3, 3] = self.position(t)
+        return p
+
+    def angular_rate(self, t: float, dt: float = 1e-3) -> np.ndarray:
+        """Body-frame angular rate at ``t`` (rad/s): vee(R^T dR/dt)."""
+        r0, r1 = self.rotation(t - dt), self.rotation(t + dt)
+        rdot = (r1 - r0) / (2 * dt)
+        return _vee(self.rotation(t).T @ rdot)
+
+    def velocity(self, t: float, dt: float = 1e-3) -> np.ndarray:
+        return (self.position(t + dt) - self.position(max(t - dt, 0.0))) / (t + dt - max(t - dt, 0))
+
+    # -- frames -------------------------------------------------------------
+    def frame_times(self) -> np.ndarray:
+        s = self.spec
+        if s.frame_altitudes:
+            return np.array([self.time_at(a) for a in s.frame_altitudes])
+        t_end = self.time_at(s.end_altitude)
+        times = np.arange(0.0, t_end, s.frame_interval_s)
+        return np.append(times, t_end) if t_end - times[-1] > 1e-6 else times
+
+    def _make_frames(self, nav_rng) -> list[Frame]:
+        s = self.spec
+        frames = []
+        for i, t in enumerate(self.frame_times()):
+            t = float(t)
+            pose = self.pose(t)
+            alt = float(self.altitude(t))
+            sig_p = s.nav_position_sigma_m + s.nav_position_sigma_frac * alt
+            nav = pose.copy()
+            nav[:3, 3] += nav_rng.normal(0.0, sig_p, size=3)
+            err = nav_rng.normal(0.0, math.radians(s.nav_attitude_sigma_deg), size=3)
+            nav[:3, :3] = _small_rotation(err) @ pose[:3, :3]
+            rate = self.angular_rate(t)
+            nav_rate = rate + nav_rng.normal(0.0, math.radians(s.gyro_sigma_dps), size=3)
+            nav_alt = alt + nav_rng.normal(0.0, s.nav_altitude_sigma_frac * alt)
+            frames.append(
+                Frame(
+                    index=i,
+                    time=t,
+                    altitude=alt,
+                    tier=self.rig.tier(alt),
+                    pose=pose,
+                    nav_pose=nav,
+                    active=self.rig.active(alt),
+                    angular_rate=rate,
+                    nav_angular_rate=nav_rate,
+                    nav_altitude=float(nav_alt),
+                    velocity=self.velocity(t),
+                    ground_z=self.ground_z,
+                )
+            )
+        return frames
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __iter__(self):
+        return iter(self.frames)
+
+    def __getitem__(self, i) -> Frame:
+        return self.frames[i]
+
+    def to_dict(self) -> dict:
+        return {
+            "spec": self.spec.to_dict(),
+            "target": self.target.tolist(),
+            "ground_z": self.ground_z,
+            "seeds": self.seeds,
+        }
+
+
+def sensor_meta(rig: SensorRig, name: str) -> dict:
+    """Onboard-safe description of one sensor (JSON-able)."""
+    spec = rig.spec(name)
+    d = spec.to_dict()
+    d["ifov_rad"] = spec.ifov_rad
+    return d
+
+
+def frame_meta(frame: Frame, rig: SensorRig, sun) -> dict:
+    """Onboard-safe metadata of a frame (the contract's schema, JSON-able).
+
+    Only navigation estimates appear here (``nav_pose``, ``altitude`` from the
+    altimeter, ``angular_rate`` from the IMU). The true pose is in
+    ``Observation.truth``.
+    """
+    return {
+        "index": int(frame.index),
+        "time": float(frame.time),
+        "altitude": float(frame.nav_altitude),
+        "tier": int(frame.tier),
+        "active": list(frame.active),
+        "nav_pose": np.asarray(frame.nav_pose, dtype=float).tolist(),
+        "angular_rate": np.asarray(frame.nav_angular_rate, dtype=float).tolist(),
+        "sun": sun.to_dict(),
+        "sensors": {name: sensor_meta(rig, name) for name in ("radar", "camera", "lidar")},
+    }
+
+
+def footprint_side(meta: dict, sensor: str | None = None) -> float:
+    """Ground footprint width (m) of a sensor at the meta's nav altitude (nadir).
+
+    ``sensor`` defaults to the camera in tiers 2-3 and the radar in tier 1.
+    """
+    if sensor is None:
+        sensor = "radar" if int(meta["tier"]) == 1 else "camera"
+    fov = math.radians(float(meta["sensors"][sensor]["fov_deg"]))
+    return 2.0 * float(meta["altitude"]) * math.tan(fov / 2.0)
+
+
+def frame_grid(meta: dict, cells: int = 64):
+    """Terrain-fixed safety grid of a frame, from onboard-safe ``meta`` only.
+
+    Centred on the ground point of the navigation boresight (ground height
+    estimated as ``nav z - altitude``); side = the camera footprint (tiers 2-3)
+    or the radar footprint (tier 1); cell size snapped to the nearest power of
+    two metres; ``x0``, ``y0`` multiples of the cell size (a global lattice).
+
+    Returns
+    -------
+    landsafe.terrain.SafetyGrid with ``nx = ny = cells``.
+    """
+    from landsafe.terrain import SafetyGrid
+
+    if int(cells) != cells or cells < 1:
+        raise ConfigError(f"cells = {cells!r}: expected a positive integer")
+    pose = np.asarray(meta["nav_pose"], dtype=float)
+    origin, axis = pose[:3, 3], pose[:3, 2]
+    ground = origin[2] - float(meta["altitude"])
+    if axis[2] >= -1e-6:
+        raise ConfigError("nav_pose: boresight does not point below the horizon")
+    t = (ground - origin[2]) / axis[2]
+    cx, cy = origin[0] + t * axis[0], origin[1] + t * axis[1]
+    side = footprint_side(meta)
+    cell = 2.0 ** round(math.log2(max(side / cells, 1e-6)))
+    x0 = math.floor((cx - 0.5 * cells * cell) / cell + 0.5) * cell
+    y0 = math.floor((cy - 0.5 * cells * cell) / cell + 0.5) * cell
+    return SafetyGrid(x0=x0, y0=y0, cell=cell, nx=int(cells), ny=int(cells))

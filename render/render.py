@@ -1,0 +1,159 @@
+"""``render_frame``: all active sensors of one descent frame, rendered physically.
+
+One mesh per frame (:func:`landsafe.render.scene.build_scene`, the window the
+active sensors see at the finest active GSD under a vertex budget) is shared
+by the camera (Mitsuba ``direct``), the lidar and the radar (ray casts).
+Sensors render on the frame's **true** pose; the observation's ``meta``
+carries only the navigation pose (:func:`landsafe.render.descent.frame_meta`).
+
+Noise: the root ``seed`` spawns one stream per sensor
+(:data:`landsafe.render.noise.STREAMS`); geometry draws no random numbers, so
+a different seed changes only the noise.
+
+Many frames in one process: every frame's Mitsuba objects are released and
+drjit's memory cache flushed after the frame (:func:`release`); kernels are
+reused across frames (poses, sun and mesh are data, not literals). Mitsuba's
+JIT state still grows slowly over thousands of scenes (upstream issue #1533):
+long runs should recycle worker processes (the dataset builder does).
+"""
+
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+
+from landsafe.render.camera import (
+    apply_motion_blur,
+    auto_exposure,
+    expose,
+    motion_blur_shift,
+    render_radiance,
+)
+from landsafe.render.descent import frame_meta
+from landsafe.render.geometry import Sun, pixel_directions, rays_world
+from landsafe.render.lidar import render_lidar
+from landsafe.render.noise import noise_streams, seed_record
+from landsafe.render.observation import Observation, hazard_masks
+from landsafe.render.radar import render_radar
+from landsafe.render.scene import DEFAULT_VERTEX_BUDGET, build_scene
+from landsafe.render.sensors import SensorRig
+
+__all__ = ["render_frame", "release"]
+
+
+def _nan(shape, dtype=np.float32):
+    return np.full(shape, np.nan, dtype=dtype)
+
+
+def release() -> None:
+    """Free Mitsuba/drjit memory held by finished frames."""
+    gc.collect()
+    try:
+        import drjit as dr
+
+        dr.flush_malloc_cache()
+    except Exception:  # pragma: no cover - drjit missing or too old
+        pass
+
+
+def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None = None, *,
+                 seed=0, noise: bool = True, truth: bool = True,
+                 vertex_budget: int = DEFAULT_VERTEX_BUDGET, gsd_factor: float = 1.0,
+                 scene=None) -> Observation:
+    """Render the active sensors of ``frame`` over ``terrain``.
+
+    Parameters
+    ----------
+    terrain : object with ``height(x, y)`` (optionally ``albedo``, ``catalogue``)
+    frame : Frame
+        From :class:`~landsafe.render.Descent` (``pose``, ``nav_pose``,
+        ``active``, ``angular_rate``...).
+    rig : SensorRig, default ``SensorRig()`` (Table 1)
+    sun : Sun, default ``Sun()``
+    seed : int or SeedSequence
+        Root of the per-sensor noise streams (recorded in ``truth["render"]``).
+    noise : bool
+        False = noise-free sensors (no shot/read noise, dropouts, range noise;
+        quantisation stays).
+    truth : bool
+        Also compute true per-pixel XYZ of the camera and the hazard masks.
+    vertex_budget, gsd_factor :
+        Meshing (see :func:`~landsafe.render.scene.build_scene`).
+    scene : FrameScene, optional
+        Reuse a scene built for this frame (tests, benchmarks).
+
+    Returns
+    -------
+    Observation
+    """
+    rig = rig or SensorRig()
+    sun = sun or Sun()
+    streams = noise_streams(seed)
+    rngs = {k: np.random.default_rng(s) for k, s in streams.items()}
+    active = tuple(frame.active)
+    pose = np.asarray(frame.pose, dtype=float)
+    meta = frame_meta(frame, rig, sun)
+    tr: dict = {"pose": pose.copy(), "altitude": float(frame.altitude), "hazards": {},
+                "frame": frame.truth()}
+    out = {
+        "camera": _nan(rig.camera.shape), "camera_counts": None,
+        "lidar_range": _nan(rig.lidar.shape), "lidar_intensity": _nan(rig.lidar.shape),
+        "radar_range": _nan(rig.radar.shape), "radar_waveform": None,
+        "radar_window_start": None,
+    }
+    fs = scene
+    if active and fs is None:
+        fs = build_scene(terrain, pose, rig, active, sun=sun if "camera" in active else None,
+                         vertex_budget=vertex_budget, gsd_factor=gsd_factor)
+    if fs is not None:
+        tr["render"] = {"mesh": [p.to_dict() for p in fs.mesh.patches],
+                        "vertices": int(fs.mesh.vertex_count)}
+    if "camera" in active:
+        cam = rig.camera
+        mi_seed = int(rngs["camera_sampler"].integers(0, 2**31 - 1))
+        radiance = render_radiance(fs, pose, cam, seed=mi_seed)
+        t_exp = auto_exposure(radiance, cam)
+        blur = (0.0, 0.0)
+        if cam.motion_blur:
+            blur = motion_blur_shift(frame.angular_rate, t_exp, cam.shape, cam.fov_deg)
+            radiance_b = apply_motion_blur(radiance, blur)
+        else:
+            radiance_b = radiance
+        ex = expose(radiance_b, cam, rng=rngs["camera"] if noise else None, exposure_s=t_exp)
+        out["camera"], out["camera_counts"] = ex["image"], ex["counts"]
+        meta["sensors"]["camera"].update(exposure_s=ex["exposure_s"],
+                                         gain_e_per_count=ex["gain_e_per_count"])
+        tr["camera_radiance"] = radiance_b.astype(np.float32)
+        tr["camera_blur_px"] = [float(blur[0]), float(blur[1])]
+        if truth:
+            o, d = rays_world(pose, pixel_directions(cam.shape, cam.fov_deg))
+            hits = fs.cast(o, d.reshape(-1, 3), refine=False, sort=False)
+            pts = hits.points.reshape(*cam.shape, 3)
+            tr["camera_points"] = pts.astype(np.float32)
+            tr["camera_true_range"] = hits.t.reshape(cam.shape).astype(np.float32)
+            tr["hazards"]["camera"] = hazard_masks(terrain, pts)
+    if "lidar" in active:
+        li = render_lidar(fs, pose, rig.lidar, rng=rngs["lidar"] if noise else None)
+        out["lidar_range"], out["lidar_intensity"] = li["range"], li["intensity"]
+        tr["lidar_points"] = li["points"].astype(np.float32)
+        tr["lidar_true_range"] = li["true_range"].astype(np.float32)
+        tr["lidar_dropout"] = li["dropout"]
+        if truth:
+            tr["hazards"]["lidar"] = hazard_masks(terrain, li["points"])
+    if "radar" in active:
+        ra = render_radar(fs, pose, rig.radar, rng=rngs["radar"] if noise else None)
+        out["radar_range"] = ra["range"]
+        out["radar_waveform"], out["radar_window_start"] = ra["waveform"], ra["window_start"]
+        tr["radar_points"] = ra["points"].astype(np.float32)
+        tr["radar_true_range"] = ra["true_range"].astype(np.float32)
+        meta["sensors"]["radar"]["noise_sigma"] = float(ra["noise_sigma"])
+        if truth:
+            tr["hazards"]["radar"] = hazard_masks(terrain, ra["points"])
+    tr.setdefault("render", {})["seeds"] = seed_record(streams)
+    tr["render"]["noise"] = bool(noise)
+    obs = Observation(meta=meta, truth=tr, **out)
+    if scene is None:
+        del fs
+        release()
+    return obs

@@ -1,0 +1,575 @@
+"""Per-frame terrain mesh and Mitsuba scene: what the active sensors see.
+
+For each frame, :func:`build_scene` meshes only the ground window that the
+active sensors can see, at about the finest active sensor's ground sample
+distance (GSD), under a vertex budget:
+
+1. footprint of each active sensor: its field-of-view border rays cut with
+   horizontal planes at the lowest and highest terrain heights around the
+   boresight ground point (a bounding box in the terrain frame);
+2. one regular grid ("patch") over the union of the footprints at the
+   spacing of the coarser sensors, and, when the finest sensor (the camera in
+   tiers 2-3) needs a finer spacing than the budget allows over the union, a
+   fine patch over its footprint nested in a hole of the coarse patch. The
+   fine spacing divides the coarse one; the fine patch's border vertices are
+   set on the coarse edges (linear interpolation), so the surface is
+   watertight;
+3. both patches go into one ``mi.Mesh`` (smooth vertex normals from the
+   height gradient, an optional per-vertex albedo attribute), with Embree's
+   robust intersections on (DESIGN.md: the fast mode lets nadir rays slip
+   between DEM triangles).
+
+Mitsuba works in float32, so the scene is expressed relative to a local
+origin ``offset`` near the boresight ground point; :meth:`FrameScene.cast`
+takes terrain-frame rays in float64, hands them to ``ray_intersect_preliminary``
+Morton-sorted in 64-byte-aligned batches, and refines every hit in float64
+against its triangle (exact ranges for planar ground).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from landsafe.render.geometry import focal_length_px
+from landsafe.terrain.config import ConfigError, LandsafeError
+
+__all__ = ["Patch", "Footprint", "TerrainMesh", "FrameScene", "Hits", "plan_patches",
+           "sensor_footprints", "build_mesh",
+           "build_scene", "morton_order", "aligned_empty", "DEFAULT_VERTEX_BUDGET"]
+
+#: Default vertex budget of a frame's mesh (BVH build ~1-2 s on 2 cores).
+DEFAULT_VERTEX_BUDGET = 1_000_000
+
+
+@dataclass(frozen=True)
+class Patch:
+    """A regular grid of vertices: ``x = x0 + i*spacing``, ``y = y0 + j*spacing``."""
+
+    x0: float
+    y0: float
+    spacing: float
+    nx: int
+    ny: int
+    kind: str = "coarse"
+
+    @property
+    def vertex_count(self) -> int:
+        return self.nx * self.ny
+
+    @property
+    def bbox(self) -> tuple[float, float, float, float]:
+        return (self.x0, self.y0, self.x0 + (self.nx - 1) * self.spacing,
+                self.y0 + (self.ny - 1) * self.spacing)
+
+    def to_dict(self) -> dict:
+        return {"x0": self.x0, "y0": self.y0, "spacing": self.spacing, "nx": self.nx,
+                "ny": self.ny, "kind": self.kind}
+
+
+# --------------------------------------------------------------------------
+# footprints
+
+
+def _border_directions(shape, fov_deg, n=9) -> np.ndarray:
+    """Sensor-frame directions along the outer edge of the image plane, (4n, 3)."""
+    rows, cols = shape
+    f = focal_length_px(cols, fov_deg)
+    hu, hv = 0.5 * cols / f, 0.5 * rows / f
+    s = np.linspace(-1.0, 1.0, n)
+    u = np.concatenate([s * hu, np.full(n, hu), s * hu, np.full(n, -hu)])
+    v = np.concatenate([np.full(n, -hv), s * hv, np.full(n, hv), s * hv])
+    d = np.stack([u, v, np.ones_like(u)], axis=-1)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def _cut_plane(pose, dirs_sensor, z) -> np.ndarray:
+    """Points where sensor rays meet the plane ``z``, (n, 2); rays near the horizon clipped."""
+    o = pose[:3, 3]
+    d = dirs_sensor @ pose[:3, :3].T
+    dz = np.minimum(d[:, 2], -0.05)
+    t = (z - o[2]) / dz
+    if np.any(t <= 0):
+        raise LandsafeError(f"sensor at z = {o[2]:.1f} m is not above the ground (z = {z:.1f} m)")
+    return o[:2] + t[:, None] * d[:, :2]
+
+
+def _boresight_ground(terrain, pose, iterations=4) -> tuple[np.ndarray, float]:
+    o, d = pose[:3, 3], pose[:3, 2]
+    dz = min(d[2], -0.05)
+    z = float(np.asarray(terrain.height(np.array([o[0]]), np.array([o[1]])))[0])
+    for _ in range(iterations):
+        t = (z - o[2]) / dz
+        p = o[:2] + t * d[:2]
+        z = float(np.asarray(terrain.height(np.array([p[0]]), np.array([p[1]])))[0])
+    return p, z
+
+
+@dataclass(frozen=True)
+class Footprint:
+    sensor: str
+    bbox: tuple[float, float, float, float]
+    gsd: float
+    range: float
+
+
+def sensor_footprints(terrain, pose, rig, active) -> tuple[list[Footprint], float, float]:
+    """Footprints of the ``active`` sensors and the terrain height range around them."""
+    pose = np.asarray(pose, dtype=float)
+    _, zc = _boresight_ground(terrain, pose)
+    zlo = zhi = zc
+    boxes = {}
+    for _ in range(2):
+        pts_all = []
+        for name in active:
+            spec = rig.spec(name)
+            dirs = _border_directions(spec.shape, spec.fov_deg)
+            pts = np.concatenate([_cut_plane(pose, dirs, zlo), _cut_plane(pose, dirs, zhi)])
+            boxes[name] = (pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max())
+            pts_all.append(pts)
+        pts = np.concatenate(pts_all)
+        xs = np.linspace(pts[:, 0].min(), pts[:, 0].max(), 33)
+        ys = np.linspace(pts[:, 1].min(), pts[:, 1].max(), 33)
+        hx, hy = np.meshgrid(xs, ys)
+        h = np.asarray(terrain.height(hx, hy), dtype=float)
+        pad = 0.1 * (h.max() - h.min()) + 1.0
+        zlo, zhi = min(zlo, h.min() - pad), max(zhi, h.max() + pad)
+    rng = float(pose[2, 3] - zc) / max(-pose[2, 2], 0.05)
+    out = [Footprint(n, tuple(float(v) for v in boxes[n]), rig.spec(n).gsd(rng), rng)
+           for n in active]
+    return out, float(zlo), float(zhi)
+
+
+def plan_patches(footprints, *, vertex_budget=DEFAULT_VERTEX_BUDGET, gsd_factor=1.0,
+                 coarse_share=0.25, margin=0.03) -> list[Patch]:
+    """Grid patches covering ``footprints`` under ``vertex_budget`` vertices.
+
+    Parameters
+    ----------
+    footprints : list of Footprint
+    vertex_budget : int
+        Maximum vertices in total.
+    gsd_factor : float
+        Mesh spacing as a multiple of the finest sensor's GSD.
+    coarse_share : float
+        Share of the budget the coarse patch may use when two patches are needed.
+    margin : float
+        Relative margin added around each footprint.
+    """
+    if vertex_budget < 64:
+        raise ConfigError(f"vertex_budget = {vertex_budget!r}: expected an integer >= 64")
+
+    def grown(b):
+        w, h = b[2] - b[0], b[3] - b[1]
+        m = margin * max(w, h)
+        return (b[0] - m, b[1] - m, b[2] + m, b[3] + m)
+
+    def area(b):
+        return (b[2] - b[0]) * (b[3] - b[1])
+
+    fine = min(footprints, key=lambda f: f.gsd)
+    fb = grown(fine.bbox)
+    ub = grown((min(f.bbox[0] for f in footprints), min(f.bbox[1] for f in footprints),
+                max(f.bbox[2] for f in footprints), max(f.bbox[3] for f in footprints)))
+    s_fine = gsd_factor * fine.gsd
+    others = [f.gsd for f in footprints if f is not fine]
+    if area(ub) / s_fine**2 <= vertex_budget or area(ub) <= 1.5 * area(fb):
+        s = max(s_fine, math.sqrt(area(ub) / vertex_budget) * 1.02)
+        return [_lattice_patch(ub, s, "fine")]
+    coarse_budget = coarse_share * vertex_budget
+    s_c0 = max(gsd_factor * min(others) if others else s_fine,
+               math.sqrt(area(ub) / coarse_budget) * 1.02)
+    s_f = max(s_fine, math.sqrt(area(fb) / (vertex_budget - coarse_budget)) * 1.02)
+    k = max(2, int(round(s_c0 / s_f)))
+    s_c = k * s_f
+    coarse = _lattice_patch(ub, s_c, "coarse")
+    # fine patch snapped outward to the coarse lattice, inside the coarse patch
+    i0 = max(0, math.floor((fb[0] - coarse.x0) / s_c))
+    j0 = max(0, math.floor((fb[1] - coarse.y0) / s_c))
+    i1 = min(coarse.nx - 1, math.ceil((fb[2] - coarse.x0) / s_c))
+    j1 = min(coarse.ny - 1, math.ceil((fb[3] - coarse.y0) / s_c))
+    fine_patch = Patch(coarse.x0 + i0 * s_c, coarse.y0 + j0 * s_c, s_f,
+                       (i1 - i0) * k + 1, (j1 - j0) * k + 1, "fine")
+    return [coarse, fine_patch]
+
+
+def _lattice_patch(b, s, kind) -> Patch:
+    x0 = math.floor(b[0] / s) * s
+    y0 = math.floor(b[1] / s) * s
+    nx = int(math.ceil((b[2] - x0) / s)) + 1
+    ny = int(math.ceil((b[3] - y0) / s)) + 1
+    return Patch(x0, y0, s, max(nx, 2), max(ny, 2), kind)
+
+
+# --------------------------------------------------------------------------
+# meshing
+
+
+@dataclass
+class TerrainMesh:
+    """Triangle mesh of a frame's terrain window (numpy, terrain frame, float64).
+
+    Attributes
+    ----------
+    vertices : (N, 3) float64
+    normals : (N, 3) float64, unit, smooth (from the height gradient)
+    faces : (M, 3) uint32, counter-clockwise seen from above (normals up)
+    albedo : (N,) float64 or None
+    patches : list of Patch
+    """
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+    albedo: np.ndarray | None
+    patches: list
+
+    @property
+    def vertex_count(self) -> int:
+        return len(self.vertices)
+
+
+def _grid_faces(nx, ny, keep=None, base=0) -> np.ndarray:
+    idx = np.arange(nx * ny, dtype=np.int64).reshape(ny, nx)
+    a, b = idx[:-1, :-1], idx[:-1, 1:]
+    c, d = idx[1:, :-1], idx[1:, 1:]
+    if keep is not None:
+        a, b, c, d = a[keep], b[keep], c[keep], d[keep]
+    a, b, c, d = (q.ravel() + base for q in (a, b, c, d))
+    return np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)])
+
+
+def _patch_heights(terrain, p: Patch):
+    x = p.x0 + np.arange(p.nx) * p.spacing
+    y = p.y0 + np.arange(p.ny) * p.spacing
+    xx, yy = np.meshgrid(x, y)
+    return xx, yy, np.asarray(terrain.height(xx, yy), dtype=float).reshape(xx.shape)
+
+
+def _normals(h, spacing):
+    gy, gx = np.gradient(h, spacing)
+    n = np.stack([-gx, -gy, np.ones_like(h)], axis=-1)
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def build_mesh(terrain, patches, *, with_albedo=True) -> TerrainMesh:
+    """Mesh ``patches`` of ``terrain`` (a nested fine patch cuts a hole in the coarse one)."""
+    verts, norms, faces, albs = [], [], [], []
+    base = 0
+    coarse = next((p for p in patches if p.kind == "coarse"), None)
+    fine = next((p for p in patches if p.kind == "fine"), None)
+    for p in patches:
+        xx, yy, h = _patch_heights(terrain, p)
+        keep = None
+        if p.kind == "coarse" and fine is not None:
+            k = int(round(fine.spacing and (p.spacing / fine.spacing)))
+            i0 = int(round((fine.x0 - p.x0) / p.spacing))
+            j0 = int(round((fine.y0 - p.y0) / p.spacing))
+            i1 = i0 + (fine.nx - 1) // k
+            j1 = j0 + (fine.ny - 1) // k
+            keep = np.ones((p.ny - 1, p.nx - 1), dtype=bool)
+            keep[j0:j1, i0:i1] = False
+        if p.kind == "fine" and coarse is not None:
+            k = int(round(coarse.spacing / p.spacing))
+            _stitch_border(h, k)
+        verts.append(np.stack([xx.ravel(), yy.ravel(), h.ravel()], 1))
+        norms.append(_normals(h, p.spacing).reshape(-1, 3))
+        faces.append(_grid_faces(p.nx, p.ny, keep, base))
+        if with_albedo and hasattr(terrain, "albedo"):
+            albs.append(np.asarray(terrain.albedo(xx, yy), dtype=float).ravel())
+        base += p.vertex_count
+    return TerrainMesh(
+        vertices=np.concatenate(verts),
+        normals=np.concatenate(norms),
+        faces=np.concatenate(faces).astype(np.uint32),
+        albedo=np.concatenate(albs) if albs else None,
+        patches=list(patches),
+    )
+
+
+def _stitch_border(h, k):
+    """Put the fine patch's border heights on the coarse edges (linear between every k-th)."""
+    def lerp(line):
+        n = len(line)
+        knots = np.arange(0, n, k)
+        line[:] = np.interp(np.arange(n), knots, line[knots])
+
+    lerp(h[0, :])
+    lerp(h[-1, :])
+    lerp(h[:, 0])
+    lerp(h[:, -1])
+
+
+# --------------------------------------------------------------------------
+# ray batches
+
+
+def aligned_empty(n, dtype=np.float32, align=64) -> np.ndarray:
+    """Uninitialised 1-D array whose data pointer is ``align``-byte aligned."""
+    dtype = np.dtype(dtype)
+    buf = np.empty(n * dtype.itemsize + align, dtype=np.uint8)
+    off = (-buf.ctypes.data) % align
+    return buf[off : off + n * dtype.itemsize].view(dtype)
+
+
+def _part1by1(v):
+    v = v.astype(np.uint64) & 0xFFFF
+    v = (v | (v << 8)) & 0x00FF00FF
+    v = (v | (v << 4)) & 0x0F0F0F0F
+    v = (v | (v << 2)) & 0x33333333
+    v = (v | (v << 1)) & 0x55555555
+    return v
+
+
+def morton_order(d: np.ndarray) -> np.ndarray:
+    """Permutation sorting ray directions ``d`` (n, 3) along a 2-D Morton curve.
+
+    Directions are projected onto the plane normal to their mean (a gnomonic
+    projection), quantised to 16 bits per axis and interleaved.
+    """
+    m = d.mean(axis=0)
+    m /= np.linalg.norm(m)
+    a = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(m, a)
+    w = d @ m
+    w = np.where(np.abs(w) < 1e-9, 1e-9, w)
+    u, v = (d @ a) / w, (d @ b) / w
+    def q(x):
+        lo, hi = x.min(), x.max()
+        return ((x - lo) / max(hi - lo, 1e-30) * 65535.0).astype(np.uint64)
+    code = _part1by1(q(u)) | (_part1by1(q(v)) << np.uint64(1))
+    return np.argsort(code, kind="stable")
+
+
+@dataclass
+class Hits:
+    """Ray-cast results, float64, in input ray order.
+
+    ``t``: range along the (unit) ray, m (NaN = miss); ``points`` (n, 3);
+    ``normals`` (n, 3) geometric (triangle) normals; ``albedo`` (n,) or None;
+    ``prim`` (n,) triangle index (-1 = miss).
+    """
+
+    t: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    albedo: np.ndarray | None
+    prim: np.ndarray
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.t)
+
+
+class FrameScene:
+    """A frame's terrain as a Mitsuba scene plus its numpy mesh.
+
+    Use :func:`build_scene` to make one. ``scene`` is the ``mi.Scene``
+    (terrain only, coordinates relative to ``offset``); the camera adds a
+    sun and a sensor (:mod:`landsafe.render.camera`).
+    """
+
+    def __init__(self, mesh: TerrainMesh, offset: np.ndarray, *, albedo=0.25,
+                 bsdf="lambert", limb_darkening=0.6, smooth=True, extra=None):
+        from landsafe.render._mitsuba import mitsuba
+
+        mi = mitsuba()
+        self.mi = mi
+        self.mesh = mesh
+        self.offset = np.asarray(offset, dtype=float)
+        self.bsdf_name = bsdf
+        self.default_albedo = float(albedo)
+        if mesh.albedo is not None:
+            refl = {"type": "mesh_attribute", "name": "vertex_albedo"}
+        else:
+            refl = {"type": "uniform", "value": self.default_albedo}
+        if bsdf == "lunar_lambert":
+            from landsafe.render.bsdf import PLUGIN, register
+
+            register()
+            bsdf_dict = {"type": PLUGIN, "reflectance": refl,
+                         "limb_darkening": float(limb_darkening)}
+        elif bsdf == "lambert":
+            bsdf_dict = {"type": "diffuse", "reflectance": refl}
+        else:
+            raise ConfigError(f"bsdf = {bsdf!r}: expected lambert or lunar_lambert")
+        props = mi.Properties()
+        props["bsdf"] = mi.load_dict(bsdf_dict)
+        local = (mesh.vertices - self.offset).astype(np.float32)
+        m = mi.Mesh("terrain", vertex_count=len(local), face_count=len(mesh.faces),
+                    props=props, has_vertex_normals=bool(smooth), has_vertex_texcoords=False)
+        params = mi.traverse(m)
+        params["vertex_positions"] = mi.Float(_aligned_copy(local.ravel()))
+        params["faces"] = mi.UInt32(_aligned_copy(mesh.faces.ravel(), np.uint32))
+        if smooth:
+            params["vertex_normals"] = mi.Float(
+                _aligned_copy(mesh.normals.astype(np.float32).ravel()))
+        params.update()
+        if mesh.albedo is not None:
+            m.add_attribute("vertex_albedo", 1,
+                            mi.Float(_aligned_copy(mesh.albedo.astype(np.float32))))
+        self.mi_mesh = m
+        self.extra = dict(extra or {})
+        self._scene = None
+
+    def mitsuba_scene(self, extra: dict | None = None):
+        """A ``mi.Scene`` of the terrain plus ``extra`` plugins (e.g. a sun)."""
+        d = {"type": "scene", "embree_use_robust_intersections": True, "terrain": self.mi_mesh}
+        if extra:
+            d.update(extra)
+        return self.mi.load_dict(d)
+
+    @property
+    def scene(self):
+        """The ``mi.Scene`` (terrain plus ``extra``: sun, integrator), built once."""
+        if self._scene is None:
+            self._scene = self.mitsuba_scene(self.extra)
+        return self._scene
+
+    def cast(self, origins, directions, *, refine=True, sort=True) -> Hits:
+        """Intersect terrain-frame rays with the mesh.
+
+        Parameters
+        ----------
+        origins : (3,) or (n, 3) float, m, terrain frame
+        directions : (n, 3) float, unit vectors
+        refine : bool
+            True: ``ray_intersect_preliminary`` then the range, point and
+            normal recomputed in float64 against the hit triangle (exact for
+            planar ground; for sensor ranges). False: Mitsuba's float32
+            ``ray_intersect`` (faster for many rays, ~0.1 mm at 1 km; albedo
+            not interpolated).
+        sort : bool
+            Morton-sort the rays before tracing (coherent traversal).
+
+        Returns
+        -------
+        Hits, in input order.
+        """
+        import drjit as dr
+
+        mi = self.mi
+        directions = np.asarray(directions, dtype=float).reshape(-1, 3)
+        n = len(directions)
+        origins = np.broadcast_to(np.asarray(origins, dtype=float), (n, 3))
+        order = morton_order(directions) if sort else np.arange(n)
+        o_loc = origins[order] - self.offset
+        d_s = directions[order]
+        cols = []
+        for arr in (o_loc, d_s):
+            for k in range(3):
+                buf = aligned_empty(n, np.float32)
+                buf[:] = arr[:, k]
+                cols.append(mi.Float(buf))
+        ray = mi.Ray3f(mi.Point3f(cols[0], cols[1], cols[2]),
+                       mi.Vector3f(cols[3], cols[4], cols[5]))
+        if refine:
+            pi = self.scene.ray_intersect_preliminary(ray, coherent=bool(sort))
+            dr.eval(pi.t, pi.prim_index)  # one kernel for both outputs
+            t32 = np.array(pi.t, dtype=np.float64)
+            prim_s = np.array(pi.prim_index, dtype=np.int64)
+            hit_s = np.isfinite(t32) & (t32 < 1e30)
+            prim = np.full(n, -1, dtype=np.int64)
+            prim[order] = np.where(hit_s, prim_s, -1)
+            return self._refine(origins, directions, prim)
+        si = self.scene.ray_intersect(ray, ray_flags=+mi.RayFlags.Minimal, coherent=True)
+        dr.eval(si.t, si.p, si.n, si.prim_index)
+        t = np.full(n, np.nan)
+        ts = np.array(si.t, dtype=np.float64)
+        hit_s = np.isfinite(ts) & (ts < 1e30)
+        t[order] = np.where(hit_s, ts, np.nan)
+        pts = np.full((n, 3), np.nan)
+        pts[order] = np.where(hit_s[:, None], np.array(si.p, dtype=np.float64).T + self.offset,
+                              np.nan)
+        nrm = np.full((n, 3), np.nan)
+        nrm[order] = np.where(hit_s[:, None], np.array(si.n, dtype=np.float64).T, np.nan)
+        prim = np.full(n, -1, dtype=np.int64)
+        prim[order] = np.where(hit_s, np.array(si.prim_index, dtype=np.int64), -1)
+        return Hits(t=t, points=pts, normals=nrm, albedo=None, prim=prim)
+
+    def _refine(self, origins, directions, prim) -> Hits:
+        n = len(directions)
+        ok = prim >= 0
+        t = np.full(n, np.nan)
+        pts = np.full((n, 3), np.nan)
+        nrm = np.full((n, 3), np.nan)
+        alb = None if self.mesh.albedo is None else np.full(n, np.nan)
+        if ok.any():
+            f = self.mesh.faces[prim[ok]].astype(np.int64)
+            v0, v1, v2 = (self.mesh.vertices[f[:, i]] for i in range(3))
+            ng = np.cross(v1 - v0, v2 - v0)
+            ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+            o, d = origins[ok], directions[ok]
+            tt = np.einsum("ij,ij->i", v0 - o, ng) / np.einsum("ij,ij->i", d, ng)
+            t[ok] = tt
+            p = o + tt[:, None] * d
+            pts[ok] = p
+            nrm[ok] = ng
+            if alb is not None:
+                # barycentric interpolation of the vertex albedo
+                e1, e2, ep = v1 - v0, v2 - v0, p - v0
+                d11 = np.einsum("ij,ij->i", e1, e1)
+                d12 = np.einsum("ij,ij->i", e1, e2)
+                d22 = np.einsum("ij,ij->i", e2, e2)
+                dp1 = np.einsum("ij,ij->i", ep, e1)
+                dp2 = np.einsum("ij,ij->i", ep, e2)
+                den = d11 * d22 - d12 * d12
+                b1 = (d22 * dp1 - d12 * dp2) / den
+                b2 = (d11 * dp2 - d12 * dp1) / den
+                a = self.mesh.albedo
+                alb[ok] = (1 - b1 - b2) * a[f[:, 0]] + b1 * a[f[:, 1]] + b2 * a[f[:, 2]]
+        return Hits(t=t, points=pts, normals=nrm, albedo=alb, prim=prim)
+
+    def albedo_at(self, hits: Hits) -> np.ndarray:
+        """Albedo of every hit (the constant default when the terrain has none)."""
+        if hits.albedo is not None:
+            return hits.albedo
+        return np.where(hits.valid, self.default_albedo, np.nan)
+
+
+def _aligned_copy(a, dtype=np.float32):
+    out = aligned_empty(a.size, dtype)
+    out[:] = a
+    return out
+
+
+def build_scene(terrain, pose, rig, active, *, sun=None, vertex_budget=DEFAULT_VERTEX_BUDGET,
+                gsd_factor=1.0, bsdf=None) -> FrameScene:
+    """Mesh the window of ``terrain`` that the ``active`` sensors see from ``pose``.
+
+    Parameters
+    ----------
+    terrain : object with ``height(x, y)`` (and optionally ``albedo(x, y)``)
+    pose : (4, 4) true world-from-sensor pose
+    rig : SensorRig
+    active : sequence of sensor names
+    vertex_budget : int
+    gsd_factor : float
+        Mesh spacing / finest active GSD.
+    sun : Sun, optional
+        Adds the directional sun and the ``direct`` integrator (for the camera).
+    bsdf : str, optional
+        Overrides ``rig.camera.bsdf``.
+    """
+    if not active:
+        raise LandsafeError("build_scene: no active sensor")
+    fps, zlo, zhi = sensor_footprints(terrain, pose, rig, active)
+    patches = plan_patches(fps, vertex_budget=vertex_budget, gsd_factor=gsd_factor)
+    mesh = build_mesh(terrain, patches)
+    b = patches[-1].bbox
+    offset = np.array([round(0.5 * (b[0] + b[2])), round(0.5 * (b[1] + b[3])),
+                       round(0.5 * (zlo + zhi))], dtype=float)
+    cam = rig.camera
+    extra = None
+    if sun is not None:
+        from landsafe.render.camera import CAMERA_INTEGRATOR, sun_emitter
+
+        extra = {"integrator": dict(CAMERA_INTEGRATOR),
+                 "sun": sun_emitter(sun, cam.sun_irradiance)}
+    fs = FrameScene(mesh, offset, albedo=cam.albedo, bsdf=bsdf or cam.bsdf,
+                    limb_darkening=cam.limb_darkening, smooth=cam.smooth_shading, extra=extra)
+    fs.footprints = fps
+    return fs

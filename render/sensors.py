@@ -1,0 +1,312 @@
+"""Sensor specifications: the rig of the paper's Table 1 as validated data.
+
+Table 1 of the paper (radar / camera / lidar)::
+
+    Min. range    100 m        0 m            0.5 m
+    Max. range    10 km        8 km           1.5 km
+    Resolution    4.4 m @ 1 km 0.025 m @ 10 m 1.25 mrad / pixel
+    FOV           24 deg       10 deg         66 deg
+    Image size    10 x 10      1024 x 1024    100 x 100
+
+The table is not self-consistent (DESIGN.md): 66 deg over 100 lidar pixels is
+11.5 mrad per pixel, not 1.25 mrad, and 10 deg over 1024 camera pixels is
+0.17 mrad (1.7 mm at 10 m), not 2.5 mrad (25 mm at 10 m).
+
+**Which number wins.** The field of view, the image size and the range limits
+win: they define the pixel rays (``pixel_directions(shape, fov_deg)``) and
+the tiers, so the pixel pitch is derived (``ifov_rad``). The "resolution" row
+is kept where it has a physical reading that does not contradict the rest:
+
+* radar: 4.4 m at 1 km is the *beam width* (4.4 mrad full width) of each of
+  the 10 x 10 beams, which are spaced 2.4 deg apart (a phased array of narrow
+  beams, not a contiguous image);
+* lidar: 1.25 mrad is the *beam divergence* of each scan spot (recorded and
+  used for the spot footprint in the metadata; the scan grid pitch is 11.5
+  mrad);
+* camera: 25 mm at 10 m is recorded as ``table_resolution_m_at_10m`` and not
+  used (it would be a 15-pixel blur).
+
+Every figure is configurable (TOML ``render/data/rig.toml`` holds the
+defaults; :meth:`SensorRig.from_mapping` validates overrides).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from importlib import resources
+
+from landsafe.terrain.config import (
+    ConfigError,
+    bounds,
+    choices,
+    from_mapping,
+    load_toml,
+    to_mapping,
+    validate,
+)
+
+__all__ = ["RadarSpec", "CameraSpec", "LidarSpec", "TierSpec", "SensorRig", "SENSORS"]
+
+#: Sensor names, in the order of Table 1.
+SENSORS = ("radar", "camera", "lidar")
+
+
+def _check_shape(name: str, shape) -> tuple[int, int]:
+    if len(shape) != 2 or any(int(s) != s or s < 1 or s > 8192 for s in shape):
+        raise ConfigError(f"{name}.shape = {list(shape)!r}: expected [rows, cols], 1..8192")
+    return (int(shape[0]), int(shape[1]))
+
+
+def _centre_pitch(fov_deg: float, cols: int) -> float:
+    """Angular pitch of the central pixel of the pinhole model, radians."""
+    return 2.0 * math.tan(math.radians(fov_deg) / 2.0) / cols
+
+
+def _check_range(name: str, lo: float, hi: float) -> None:
+    if not lo < hi:
+        raise ConfigError(
+            f"{name}.range_min = {lo!r}, range_max = {hi!r}: expected range_min < range_max"
+        )
+
+
+@dataclass(frozen=True)
+class RadarSpec:
+    """Phased-array terrain radar (Table 1, first column).
+
+    Each of the ``shape`` beams points along ``pixel_directions(shape,
+    fov_deg)``; its footprint (full width ``beamwidth_mrad``) is sampled with
+    ``subrays`` sub-rays (a square grid clipped to the beam disc, Gaussian
+    weighted). Returns are binned into a range waveform of ``n_bins`` bins of
+    ``bin_m`` metres (time bins of ``2 bin_m / c``) and the range is read from
+    the waveform (see :mod:`landsafe.render.radar`).
+    """
+
+    range_min: float = field(default=100.0, metadata=bounds(0.0, 1e6, doc="m"))
+    range_max: float = field(default=10000.0, metadata=bounds(0.0, 1e6, doc="m"))
+    fov_deg: float = field(default=24.0, metadata=bounds(0.01, 170.0))
+    shape: tuple[int, int] = (10, 10)
+    beamwidth_mrad: float = field(
+        default=4.4, metadata=bounds(0.01, 500.0, doc="full beam width; 4.4 m at 1 km")
+    )
+    subrays: int = field(default=64, metadata=bounds(1, 4096, doc="sub-rays per beam"))
+    bin_m: float = field(default=0.25, metadata=bounds(1e-4, 100.0, doc="range bin, m"))
+    n_bins: int = field(default=256, metadata=bounds(8, 65536))
+    pulse_sigma_m: float = field(
+        default=0.5, metadata=bounds(1e-4, 100.0, doc="range std of the pulse shape")
+    )
+    snr_db_at_1km: float = field(
+        default=70.0, metadata=bounds(-50.0, 200.0, doc="peak amplitude SNR (dB), nadir 1 km")
+    )
+    noise: bool = True
+    estimator: str = field(default="peak", metadata=choices("peak", "leading_edge"))
+
+    def __post_init__(self):
+        object.__setattr__(self, "shape", _check_shape("radar", self.shape))
+        validate(self, _path="radar")
+        _check_range("radar", self.range_min, self.range_max)
+
+    @property
+    def ifov_rad(self) -> float:
+        """Beam spacing at the centre of the array, radians."""
+        return _centre_pitch(self.fov_deg, self.shape[1])
+
+    @property
+    def beamwidth_rad(self) -> float:
+        return self.beamwidth_mrad * 1e-3
+
+    def gsd(self, range_m: float) -> float:
+        """Ground spacing of the sub-rays at ``range_m`` (m): the scale to mesh at."""
+        side = max(1.0, math.sqrt(self.subrays * 4.0 / math.pi))
+        return range_m * self.beamwidth_rad / side
+
+    def to_dict(self) -> dict:
+        d = to_mapping(self)
+        d["shape"] = list(self.shape)
+        return d
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """Mars descent imager (Table 1, second column) and its detector model.
+
+    The image is rendered in radiance units (W m^-2 sr^-1 for a sun of
+    ``sun_irradiance`` W m^-2), turned into electrons by
+    ``responsivity * exposure_s`` (auto-exposure picks ``exposure_s`` so that
+    the 99.5th percentile reaches ``target_fill`` of the full well), then
+    photon shot noise (Poisson), read noise (Gaussian, electrons) and
+    quantisation to ``bit_depth`` bits with ``full_well / (2**bit_depth - 1)``
+    electrons per count.
+    """
+
+    range_min: float = field(default=0.0, metadata=bounds(0.0, 1e6, doc="m"))
+    range_max: float = field(default=8000.0, metadata=bounds(0.0, 1e6, doc="m"))
+    fov_deg: float = field(default=10.0, metadata=bounds(0.01, 170.0))
+    shape: tuple[int, int] = (1024, 1024)
+    table_resolution_m_at_10m: float = field(default=0.025, metadata=bounds(0.0, 100.0))
+    spp: int = field(default=4, metadata=bounds(1, 1024, doc="samples per pixel"))
+    bsdf: str = field(default="lunar_lambert", metadata=choices("lambert", "lunar_lambert"))
+    albedo: float = field(
+        default=0.25, metadata=bounds(0.0, 1.0, doc="used when the terrain has no albedo")
+    )
+    limb_darkening: float = field(
+        default=0.6, metadata=bounds(0.0, 1.0, doc="lunar-Lambert L: 0 Lambert, 1 L-S")
+    )
+    sun_irradiance: float = field(default=590.0, metadata=bounds(0.0, 1e5, doc="W m^-2, Mars"))
+    responsivity: float = field(
+        default=2.0e6, metadata=bounds(0.0, 1e15, doc="electrons per (W m^-2 sr^-1 s)")
+    )
+    exposure_s: float = field(default=0.002, metadata=bounds(1e-7, 10.0))
+    auto_exposure: bool = True
+    target_fill: float = field(default=0.7, metadata=bounds(0.01, 1.0))
+    full_well: float = field(default=20000.0, metadata=bounds(1.0, 1e8, doc="electrons"))
+    read_noise_e: float = field(default=12.0, metadata=bounds(0.0, 1e6, doc="electrons rms"))
+    bit_depth: int = field(default=12, metadata=bounds(8, 16))
+    motion_blur: bool = True
+    noise: bool = True
+    smooth_shading: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "shape", _check_shape("camera", self.shape))
+        validate(self, _path="camera")
+        _check_range("camera", self.range_min, self.range_max)
+
+    @property
+    def ifov_rad(self) -> float:
+        """Pixel pitch at the image centre, radians (derived from FOV and size)."""
+        return _centre_pitch(self.fov_deg, self.shape[1])
+
+    def gsd(self, range_m: float) -> float:
+        return range_m * self.ifov_rad
+
+    def to_dict(self) -> dict:
+        d = to_mapping(self)
+        d["shape"] = list(self.shape)
+        return d
+
+
+@dataclass(frozen=True)
+class LidarSpec:
+    """Scanning lidar (Table 1, third column).
+
+    Range = time of flight x c / 2 along each scan ray, with Gaussian range
+    noise ``range_sigma_m``; a return is detected with probability
+    ``1 - exp(-snr / snr_threshold)`` where ``snr = snr_at_1km * (albedo /
+    0.25) * cos(incidence) * (1 km / range)^2``, and always dropped beyond
+    ``max_incidence_deg``. Returns outside ``[range_min, range_max]`` are
+    invalid (NaN).
+    """
+
+    range_min: float = field(default=0.5, metadata=bounds(0.0, 1e6, doc="m"))
+    range_max: float = field(default=1500.0, metadata=bounds(0.0, 1e6, doc="m"))
+    fov_deg: float = field(default=66.0, metadata=bounds(0.01, 170.0))
+    shape: tuple[int, int] = (100, 100)
+    beam_divergence_mrad: float = field(default=1.25, metadata=bounds(0.0, 1000.0))
+    range_sigma_m: float = field(default=0.02, metadata=bounds(0.0, 100.0))
+    snr_at_1km: float = field(default=50.0, metadata=bounds(0.0, 1e12))
+    snr_threshold: float = field(default=3.0, metadata=bounds(1e-6, 1e6))
+    max_incidence_deg: float = field(default=80.0, metadata=bounds(0.0, 90.0))
+    noise: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "shape", _check_shape("lidar", self.shape))
+        validate(self, _path="lidar")
+        _check_range("lidar", self.range_min, self.range_max)
+
+    @property
+    def ifov_rad(self) -> float:
+        """Scan pitch at the centre of the grid, radians (13 mrad for 66 deg / 100)."""
+        return _centre_pitch(self.fov_deg, self.shape[1])
+
+    def gsd(self, range_m: float) -> float:
+        return range_m * self.ifov_rad
+
+    def to_dict(self) -> dict:
+        d = to_mapping(self)
+        d["shape"] = list(self.shape)
+        return d
+
+
+@dataclass(frozen=True)
+class TierSpec:
+    """Altitude tiers of Table 2 (altitude above ground, metres).
+
+    Tier 1 above ``tier2_top`` (10-8 km: radar), tier 2 from ``tier2_top``
+    down to ``tier3_top`` (8-1 km: radar + camera), tier 3 below ``tier3_top``
+    (1 km - touchdown: all three). A boundary altitude belongs to the lower
+    tier (8000 m is tier 2, 1000 m is tier 3).
+    """
+
+    tier2_top: float = field(default=8000.0, metadata=bounds(0.0, 1e6))
+    tier3_top: float = field(default=1000.0, metadata=bounds(0.0, 1e6))
+
+    def __post_init__(self):
+        validate(self, _path="tiers")
+        if not self.tier3_top < self.tier2_top:
+            raise ConfigError(
+                f"tiers.tier3_top = {self.tier3_top!r}: expected below tier2_top = "
+                f"{self.tier2_top!r}"
+            )
+
+
+#: Active sensors per tier (Table 2).
+TIER_SENSORS = {1: ("radar",), 2: ("radar", "camera"), 3: ("radar", "camera", "lidar")}
+
+
+@dataclass(frozen=True)
+class SensorRig:
+    """The three co-located sensors plus the tier boundaries.
+
+    ``SensorRig()`` is the paper's rig (Table 1, Table 2). Build a variant
+    with ``SensorRig.from_mapping({"camera": {"shape": [64, 64]}})`` or
+    :meth:`replace`.
+    """
+
+    radar: RadarSpec = field(default_factory=RadarSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    lidar: LidarSpec = field(default_factory=LidarSpec)
+    tiers: TierSpec = field(default_factory=TierSpec)
+
+    @classmethod
+    def from_mapping(cls, data) -> SensorRig:
+        return from_mapping(cls, data)
+
+    @classmethod
+    def from_toml(cls, path=None) -> SensorRig:
+        """Rig from a TOML file (default: the packaged ``data/rig.toml``)."""
+        if path is None:
+            path = resources.files("landsafe.render") / "data" / "rig.toml"
+        return cls.from_mapping(load_toml(path))
+
+    def replace(self, **sections) -> SensorRig:
+        """Copy with some sections replaced; values may be specs or dicts of overrides."""
+        out = {}
+        for name, value in sections.items():
+            cur = getattr(self, name)
+            out[name] = replace(cur, **value) if isinstance(value, dict) else value
+        return replace(self, **out)
+
+    def spec(self, name: str):
+        if name not in SENSORS:
+            raise ConfigError(f"sensor = {name!r}: expected one of {', '.join(SENSORS)}")
+        return getattr(self, name)
+
+    def tier(self, altitude: float) -> int:
+        """Tier (1, 2, 3) of an altitude above ground, metres (Table 2)."""
+        if altitude > self.tiers.tier2_top:
+            return 1
+        if altitude > self.tiers.tier3_top:
+            return 2
+        return 3
+
+    def active(self, altitude: float) -> tuple[str, ...]:
+        """Sensor names active at ``altitude`` (Table 2)."""
+        return TIER_SENSORS[self.tier(altitude)]
+
+    def to_dict(self) -> dict:
+        return {
+            "radar": self.radar.to_dict(),
+            "camera": self.camera.to_dict(),
+            "lidar": self.lidar.to_dict(),
+            "tiers": to_mapping(self.tiers),
+        }
