@@ -11,6 +11,24 @@ Missing features (NaN: inactive or failed sensor, unobserved cell) are
 marginalised out: their log-likelihood term is dropped in that cell, which is
 exact for naive Bayes (the marginal of a product over one factor integrates that
 factor to 1). Models persist as JSON, never pickle.
+
+JSON layout of one tier (``BayesEngine.save``)::
+
+    {"schema": "landsafe.fusion.bayes", "schema_version": 1, "tier": 3,
+     "features": ["height", ...], "kinds": {"height": "gaussian", "rocks": "bernoulli"},
+     "classes": [0, 1], "class_names": ["unsafe", "safe"],
+     "class_count": [n0, n1], "class_prior": [p0, p1],
+     "var_smoothing": 1e-9, "epsilon": ..., "alpha": 1.0, "all_missing": "nan",
+     "gaussian": {"height": {"theta": [mu0, mu1], "var": [v0, v1], "count": [...]}},
+     "bernoulli": {"rocks": {"p": [P(f=1|unsafe), P(f=1|safe)], "count": [...]}},
+     "provenance": {...}}
+
+and of the container (``TieredBayes.save``)::
+
+    {"schema": "landsafe.fusion.tiered_bayes", "schema_version": 1,
+     "tiers": {"1": {<one tier>}, "2": {...}, "3": {...}}, "provenance": {...}}
+
+A file of another schema or version raises ``ConfigError`` naming what was found.
 """
 
 from __future__ import annotations

@@ -58,7 +58,8 @@ def dempster_combine(*masses, tol: float = 1e-12, validate: bool = True):
         other. A source whose masses are NaN in a cell is vacuous there (a failed
         or inactive sensor changes nothing).
     tol : float
-        Total conflict is declared where ``1 - K <= tol``.
+        Total conflict is declared where ``1 - K <= tol`` (1 - K is then rounding
+        noise and dividing by it would amplify that noise).
     validate : bool
         Check that masses are non-negative and sum to 1 (within 1e-6).
 
@@ -93,7 +94,10 @@ def dempster_combine(*masses, tol: float = 1e-12, validate: bool = True):
             dev = ms + mu
             dev += mt
             dev -= 1.0
-            if np.nanmin(m, initial=0.0) < -1e-9 or np.nanmax(np.abs(dev), initial=0.0) > 1e-6:
+            lo, hi = m.min(), max(dev.max(), -dev.min())
+            if np.isnan(lo) or np.isnan(hi):  # NaN rows are vacuous: check the others
+                lo, hi = np.nanmin(m, initial=0.0), np.nanmax(np.abs(dev), initial=0.0)
+            if lo < -1e-9 or hi > 1e-6:
                 raise LandsafeError(f"dempster_combine: mass {k} has negative entries or does "
                                     "not sum to 1")
         planes.append((ms, mu, mt))

@@ -58,11 +58,19 @@ class FuzzyEngine:
 
     Parameters
     ----------
-    tnorm : {"min", "product"}
-        Fuzzy AND / OR: min / max (default) or product / probabilistic sum.
+    tnorm : {"product", "min"}
+        Fuzzy AND / OR: product / probabilistic sum (default) or min / max.
+        Product is the default because with Ruspini partitions the product
+        firings of a complete rule table sum to one (the partition of unity
+        carries over to the rules), so the weighted-centres score is monotone:
+        more slope or roughness never raises it. With min the firings of a table
+        do not sum to one; moving one input can add firing weight to a consequent
+        above the current score, and the score rises (by up to ~0.03 here; see
+        ``tests/test_engines_fuzzy.py::test_min_tnorm_breaks_monotonicity``).
     defuzz : {"weighted", "centroid"}
         Firing-weighted average of the output labels' centres (default) or the
-        centroid of the aggregated output sets sampled at ``resolution`` points.
+        centroid of the aggregated output sets sampled at ``resolution`` points
+        (scikit-fuzzy's Mamdani method; ~100x slower and not guaranteed monotone).
     rules : {"reinterpreted", "printed"}
         Rule rows as reinterpreted in the data file (default) or as printed.
     membership : path or mapping, optional
@@ -81,7 +89,7 @@ class FuzzyEngine:
         Samples of the output universe for the centroid defuzzifier.
     """
 
-    def __init__(self, *, tnorm: str = "min", defuzz: str = "weighted",
+    def __init__(self, *, tnorm: str = "product", defuzz: str = "weighted",
                  rules: str = "reinterpreted", membership=None,
                  membership_overrides: Mapping | None = None, camera_mode: str | None = None,
                  camera_points=None, use_certainty: bool = True, resolution: int = 101):

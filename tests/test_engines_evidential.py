@@ -65,7 +65,7 @@ def test_two_agreeing_sensors_and_contradicting_sensors(p1, p2):
     comb, k = dempster_combine(safe1, safe2)
     assert comb[0] == pytest.approx(1 - (1 - p1) * (1 - p2), abs=1e-12)  # paper, after Eq. 14
     assert comb[0] >= max(p1, p2) - 1e-12 and k == pytest.approx(0.0, abs=1e-12)
-    if p1 * p2 < 1:
+    if p1 * p2 < 1 - 1e-9:  # within tol (1e-12) of total conflict it is treated as total
         comb, k = dempster_combine(safe1, np.array([0, p2, 1 - p2]))
         assert comb[0] == pytest.approx(p1 * (1 - p2) / (1 - p1 * p2), abs=1e-12)
         assert k == pytest.approx(p1 * p2, abs=1e-12)

@@ -74,7 +74,7 @@ def test_centroid_equals_scikit_fuzzy(rng):
     shape = (25,)
     feat = random_features(rng, shape)
     ctx = context(rng, shape)
-    layers = FuzzyEngine(defuzz="centroid").assess_layers(feat, ctx)
+    layers = FuzzyEngine(tnorm="min", defuzz="centroid").assess_layers(feat, ctx)
     sims = {t: oracles.skfuzzy_system(t, lander=LANDER)
             for t in ("table4", "table5", "table6", "table7")}
     for i in range(shape[0]):
@@ -93,7 +93,7 @@ def test_printed_rules_variant_equals_simpful_printed(rng):
     shape = (20,)
     ctx = context(rng, shape)
     ctx["meta"] = dict(META, angular_rate=[0.0, 0.0, 0.004])  # SMALL motion
-    eng = FuzzyEngine(rules="printed")
+    eng = FuzzyEngine(tnorm="min", rules="printed")
     sysm = oracles.simpful_system("table8", variant="printed", lander=LANDER)
     beta = eng.sensor_certainty("camera", ctx)
     for i in range(shape[0]):
@@ -101,7 +101,7 @@ def test_printed_rules_variant_equals_simpful_printed(rng):
         assert beta[i] == pytest.approx(oracles.simpful_eval(sysm, inp), abs=1e-6)
     # as printed, SMALL angular motion lowers the camera certainty (row 1);
     # as reinterpreted it is the good case
-    good = FuzzyEngine().sensor_certainty("camera", ctx)
+    good = FuzzyEngine(tnorm="min").sensor_certainty("camera", ctx)
     assert np.all(good > beta)
 
 
@@ -131,7 +131,7 @@ def test_hazard_present_is_hunsafe_whatever_roughness():
     feat = {"rocks": np.ones_like(rough), "camera_roughness": rough}
     ctx = {"tier": 3}
     assert np.all(FuzzyEngine().sensor_score("camera", feat, ctx) == 0.0)
-    cen = FuzzyEngine(defuzz="centroid").sensor_score("camera", feat, ctx)
+    cen = FuzzyEngine(tnorm="min", defuzz="centroid").sensor_score("camera", feat, ctx)
     sim = oracles.skfuzzy_system("table5")
     only_hunsafe = oracles.skfuzzy_eval(sim, {"hazard": 1.0, "camera_roughness": 0.0})
     np.testing.assert_allclose(cen, only_hunsafe, atol=1e-9)
@@ -224,15 +224,49 @@ def test_scores_in_unit_interval(cell, key, nan_at):
 
 @settings(max_examples=60, deadline=None)
 @given(cells, st.sampled_from(["radar_slope", "lidar_slope", "camera_roughness",
-                               "lidar_roughness"]), st.floats(0, 0.3),
-       st.sampled_from([("min", "weighted"), ("product", "weighted"), ("min", "centroid")]))
-def test_more_slope_or_roughness_never_raises_the_score(cell, name, delta, key):
+                               "lidar_roughness"]), st.floats(0, 0.3))
+def test_more_slope_or_roughness_never_raises_the_score(cell, name, delta):
     f = _cell(*cell)
     g = {k: v.copy() for k, v in f.items()}
     g[name] += delta * (0.04 if name == "camera_roughness" else 1.0)
-    eng = _engines[key]
+    eng = FuzzyEngine()                     # the default: product t-norm, weighted centres
     ctx = {"tier": 3, "lander": LANDER, "meta": META}
     lf, lg = eng.assess_layers(f, ctx), eng.assess_layers(g, ctx)
     assert lg["score"][0] <= lf["score"][0] + 1e-12
     for s in ("s_radar", "s_camera", "s_lidar"):
         assert lg[s][0] <= lf[s][0] + 1e-12
+
+
+@pytest.mark.parametrize("name,scale", [("radar_slope", 0.05), ("lidar_slope", 0.05),
+                                        ("camera_roughness", 0.001), ("lidar_roughness", 0.05)])
+def test_monotone_on_a_dense_sweep(name, scale):
+    """Vectorised sweep of 20 000 cells (fractional hazards too): the narrow regions
+    where two inputs are both in transition are hit many times."""
+    rng = np.random.default_rng(7)
+    f = random_features(rng, (20_000,))
+    f["rocks"] = np.where(rng.random(20_000) < 0.5, f["rocks"], rng.random(20_000))
+    ctx = {"tier": 3, "lander": LANDER, "meta": META}
+    eng = FuzzyEngine()
+    base = eng.assess_layers(f, ctx)
+    for step in (0.25, 0.5, 1.0, 2.0):
+        g = dict(f)
+        g[name] = f[name] + scale * step * rng.random(20_000)
+        lay = eng.assess_layers(g, ctx)
+        for s in ("score", "s_radar", "s_camera", "s_lidar"):
+            assert np.all(lay[s] <= base[s] + 1e-12), (s, step)
+
+
+def test_min_tnorm_breaks_monotonicity():
+    """Why product is the default t-norm: a partly ROCKY lidar cell (HUNSAFE fires
+    0.78) with a little ROUGH (0.22) gets more weight on MUNSAFE when it tilts from
+    FLAT to partly SLOPED, min(0.22, F) + min(0.22, S) > 0.22, so its score rises."""
+    f = {"lidar_roughness": np.array([0.455, 0.455]),
+         "lidar_slope": np.array([0.0909, 0.1259])}   # fully FLAT -> 60 % FLAT, 40 % SLOPED
+    ctx = {"tier": 3, "lander": LANDER}
+    s_min = FuzzyEngine(tnorm="min").sensor_score("lidar", f, ctx)
+    s_prod = FuzzyEngine(tnorm="product").sensor_score("lidar", f, ctx)
+    rocky, rough = 0.775, 0.225
+    assert s_min[0] == pytest.approx(rough * 2 / 3, abs=1e-9)
+    assert s_min[1] == pytest.approx(rough / (rocky + 2 * rough), abs=1e-9)
+    assert s_min[1] > s_min[0] + 0.03
+    assert s_prod[1] < s_prod[0]
