@@ -3,7 +3,9 @@
 ``sample_2049``: height of a 2049 x 2049 window (0.25 m spacing, 512 m, centred
 on the rock field) of the default terrain with exactly 10,000 rocks and 200
 craters; target <= 2 s on one core. ``sample_points_512``: the same terrain at
-512 x 512 scattered (non-grid) points, the general path.
+512 x 512 scattered (non-grid) points, the general path. ``truth_64_cell4`` /
+``truth_64_cell64``: ``ground_truth`` on a 64 x 64 safety grid of 4 m / 64 m
+cells (4 m lander; 2 x 2 / 4 x 4 candidate positions per cell).
 """
 
 from __future__ import annotations
@@ -45,4 +47,17 @@ def _sample_points_512() -> dict:
     return res
 
 
-BENCHMARKS = {"sample_2049": _sample_2049, "sample_points_512": _sample_points_512}
+def _truth(cell: float):
+    def run() -> dict:
+        from landsafe.terrain.truth import LanderSpec, SafetyGrid, ground_truth
+
+        terrain = bench_terrain()
+        grid = SafetyGrid(-32 * cell, -32 * cell, cell, 64, 64)
+        res = median_time(lambda: ground_truth(terrain, grid, LanderSpec()), repeat=3)
+        res.update(cells=64 * 64, cell_m=cell)
+        return res
+    return run
+
+
+BENCHMARKS = {"sample_2049": _sample_2049, "sample_points_512": _sample_points_512,
+              "truth_64_cell4": _truth(4.0), "truth_64_cell64": _truth(64.0)}

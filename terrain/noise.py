@@ -11,7 +11,9 @@ point gets the same value whatever array or grid it is evaluated in. The
 octave wavelengths come from the spec (``max_wavelength_m / 2**i`` down to
 ``min_wavelength_m``), never from the sampling grid.
 
-Two evaluation paths give the same numbers (to rounding, ~1e-12 m):
+Two evaluation paths give the same numbers to rounding (~1e-12 of the
+amplitude in float64; octaves under ``F32_AMPLITUDE_M`` blend in float32 on
+the point path, < 1e-7 m), well inside the 1e-6 m the terrain promises:
 
 * :func:`gradient_noise` works on any points;
 * :func:`gradient_noise_grid` works on an axis-aligned grid given by its 1-D
@@ -29,62 +31,72 @@ __all__ = ["gradient_noise", "gradient_noise_grid", "fbm", "fbm_grid", "octave_p
 _ANGLES = np.arange(16) * (2.0 * np.pi / 16.0) + np.pi / 16.0
 _GX = np.cos(_ANGLES)
 _GY = np.sin(_ANGLES)
-_PX = np.uint64(0x9E3779B97F4A7C15)
-_PY = np.uint64(0xC2B2AE3D27D4EB4F)
-_MIX1 = np.uint64(0xD6E8FEB86659FD93)
-_MIX2 = np.uint64(0xFF51AFD7ED558CCD)
-_S29 = np.uint64(29)
-_S32 = np.uint64(32)
-_S60 = np.uint64(60)
-_CHUNK = 16384  # points per block: keeps temporaries in cache
+_GX32 = _GX.astype(np.float32)
+_GY32 = _GY.astype(np.float32)
+_PX = np.uint32(0x9E3779B1)
+_PY = np.uint32(0x85EBCA77)
+_MIX1 = np.uint32(0x7FEB352D)
+_MIX2 = np.uint32(0x846CA68B)
+_S15 = np.uint32(15)
+_S16 = np.uint32(16)
+_S28 = np.uint32(28)
+_ONE = np.uint32(1)
+_CHUNK = 8192  # points per block: keeps temporaries in cache
+#: Octaves with a smaller amplitude (m) run the point path in float32: the
+#: rounding (< 2e-6 of the amplitude) stays below 1e-7 m.
+F32_AMPLITUDE_M = 0.05
 
 
-def _seed64(seed: int) -> np.uint64:
-    return np.uint64(int(seed) & 0xFFFFFFFFFFFFFFFF)
+def _seed32(seed: int) -> np.uint32:
+    return np.uint32(int(seed) & 0xFFFFFFFF)
 
 
-def _gradient_index(i: np.ndarray, j: np.ndarray, seed: np.uint64) -> np.ndarray:
-    """Index (0..15) of the gradient at integer lattice nodes ``(i, j)`` (int64)."""
-    with np.errstate(over="ignore"):
-        h = (i.view(np.uint64) * _PX) ^ (j.view(np.uint64) * _PY) ^ seed
-        h ^= h >> _S32
-        h *= _MIX1
-        h ^= h >> _S29
-        h *= _MIX2
-    return (h >> _S60).astype(np.intp)
+def _gradient_index(i: np.ndarray, j: np.ndarray, seed: np.uint32) -> np.ndarray:
+    """Index (0..15) of the gradient at lattice nodes ``(i, j)`` (uint32, wrapping)."""
+    h = (i * _PX) ^ (j * _PY) ^ seed
+    h ^= h >> _S16
+    h *= _MIX1
+    h ^= h >> _S15
+    h *= _MIX2
+    return h >> _S28
 
 
 def _fade(t: np.ndarray) -> np.ndarray:
     return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
 
 
-def _noise_block(x: np.ndarray, y: np.ndarray, seed: np.uint64) -> np.ndarray:
+def _noise_block(x: np.ndarray, y: np.ndarray, seed: np.uint32, f32: bool) -> np.ndarray:
     xf = np.floor(x)
     yf = np.floor(y)
     fx = x - xf
     fy = y - yf
-    ix = xf.astype(np.int64)
-    iy = yf.astype(np.int64)
-    ix1 = ix + 1
-    iy1 = iy + 1
+    gxt, gyt = _GX, _GY
+    if f32:
+        fx = fx.astype(np.float32)
+        fy = fy.astype(np.float32)
+        gxt, gyt = _GX32, _GY32
+    ix = xf.astype(np.int64).astype(np.uint32)
+    iy = yf.astype(np.int64).astype(np.uint32)
+    ix1 = ix + _ONE
+    iy1 = iy + _ONE
     fx1 = fx - 1.0
     fy1 = fy - 1.0
     k = _gradient_index(ix, iy, seed)
-    n00 = _GX[k] * fx + _GY[k] * fy
+    n00 = gxt[k] * fx + gyt[k] * fy
     k = _gradient_index(ix1, iy, seed)
-    n10 = _GX[k] * fx1 + _GY[k] * fy
+    n10 = gxt[k] * fx1 + gyt[k] * fy
     k = _gradient_index(ix, iy1, seed)
-    n01 = _GX[k] * fx + _GY[k] * fy1
+    n01 = gxt[k] * fx + gyt[k] * fy1
     k = _gradient_index(ix1, iy1, seed)
-    n11 = _GX[k] * fx1 + _GY[k] * fy1
+    n11 = gxt[k] * fx1 + gyt[k] * fy1
     u = _fade(fx)
     v = _fade(fy)
-    a = (1.0 - u) * n00 + u * n10
-    b = (1.0 - u) * n01 + u * n11
-    return (1.0 - v) * a + v * b
+    a = n00 + u * (n10 - n00)
+    b = n01 + u * (n11 - n01)
+    return a + v * (b - a)
 
 
-def gradient_noise(x, y, *, seed: int = 0) -> np.ndarray:
+def gradient_noise(x, y, *, seed: int = 0, float32: bool = False) -> np.ndarray:
     """Gradient noise at points ``(x, y)`` in lattice units.
 
     Parameters
@@ -93,6 +105,9 @@ def gradient_noise(x, y, *, seed: int = 0) -> np.ndarray:
         Coordinates in lattice units (one lattice cell = 1), broadcastable.
     seed : int
         Selects the gradient field.
+    float32 : bool
+        Blend in float32 after reducing the coordinates in float64 (about 2x
+        faster; absolute error < 2e-6 in noise units).
 
     Returns
     -------
@@ -103,9 +118,9 @@ def gradient_noise(x, y, *, seed: int = 0) -> np.ndarray:
     xr = x.ravel()
     yr = y.ravel()
     out = np.empty(xr.size, dtype=np.float64)
-    s = _seed64(seed)
+    s = _seed32(seed)
     for a in range(0, xr.size, _CHUNK):
-        out[a:a + _CHUNK] = _noise_block(xr[a:a + _CHUNK], yr[a:a + _CHUNK], s)
+        out[a:a + _CHUNK] = _noise_block(xr[a:a + _CHUNK], yr[a:a + _CHUNK], s, float32)
     return out.reshape(shape)
 
 
@@ -128,7 +143,7 @@ def gradient_noise_grid(xs, ys, *, seed: int = 0, scale: float = 1.0,
     """
     xs = np.asarray(xs, dtype=np.float64).ravel()
     ys = np.asarray(ys, dtype=np.float64).ravel()
-    s = _seed64(seed)
+    s = _seed32(seed)
     xf = np.floor(xs)
     yf = np.floor(ys)
     fx = xs - xf
@@ -138,7 +153,7 @@ def gradient_noise_grid(xs, ys, *, seed: int = 0, scale: float = 1.0,
     # Only the lattice nodes the grid touches (columns ix, ix+1; rows iy, iy+1).
     ux = np.unique(np.concatenate([ix, ix + 1]))
     uy = np.unique(np.concatenate([iy, iy + 1]))
-    k = _gradient_index(ux[None, :], uy[:, None], s)
+    k = _gradient_index(ux.astype(np.uint32)[None, :], uy.astype(np.uint32)[:, None], s)
     gx = scale * _GX[k]  # (len(uy), len(ux))
     gy = scale * _GY[k]
     u = _fade(fx)
@@ -196,7 +211,8 @@ def fbm(x, y, plan) -> np.ndarray:
     x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
     out = np.zeros(x.shape, dtype=np.float64)
     for lam, amp, ox, oy, s in plan:
-        out += amp * gradient_noise(x / lam + ox, y / lam + oy, seed=s)
+        out += amp * gradient_noise(x / lam + ox, y / lam + oy, seed=s,
+                                    float32=amp < F32_AMPLITUDE_M)
     return out
 
 
@@ -216,5 +232,6 @@ def fbm_grid(xs, ys, plan) -> np.ndarray:
         if nodes <= 0.3 * out.size:
             gradient_noise_grid(gx, gy, seed=s, scale=amp, out=out)
         else:
-            out += amp * gradient_noise(gx[None, :], gy[:, None], seed=s)
+            out += amp * gradient_noise(gx[None, :], gy[:, None], seed=s,
+                                        float32=amp < F32_AMPLITUDE_M)
     return out

@@ -49,6 +49,7 @@ from landsafe.terrain.index import pairs_points
 __all__ = ["LanderSpec", "SafetyGrid", "GroundTruth", "ground_truth", "candidate_positions"]
 
 HAZARDS = ("slope", "rock", "crater", "roughness")
+_MAX_SAMPLES = 4_000_000
 
 
 @dataclass
@@ -193,21 +194,28 @@ def _positions_per_axis(grid, lander, max_positions_per_axis) -> int:
     return int(min(max(math.ceil(grid.cell / r - 1e-9), 1), max_positions_per_axis))
 
 
-def _surface_samples(terrain, px, py, step, radius):
-    """Heights of footprint samples for every position of the lattice px x py.
+def _footprint_lattice(step: float, radius: float):
+    """Sample lattice of a footprint: (n, s, ox, oy).
 
-    The samples of all positions lie on one tensor grid (shared x and y
-    coordinates), evaluated in one call. Returns ``(Z, offsets)`` with
-    ``Z`` (len(py), len(px), S) and ``offsets`` (S, 2) in metres.
+    ``s = step / n <= radius / 3`` is the sample spacing (so a position
+    spacing ``step`` is ``n`` samples), ``ox, oy`` the integer offsets (units
+    of ``s``) of the samples within ``radius``.
     """
-    n = max(1, math.ceil(step / (radius / 3.0) - 1e-9))  # position spacing = n samples
+    n = max(1, math.ceil(step / (radius / 3.0) - 1e-9))
     s = step / n
     a = int(math.floor(radius / s + 1e-9))
     oa = np.arange(-a, a + 1)
     ox, oy = np.meshgrid(oa, oa)
     keep = ox ** 2 + oy ** 2 <= (radius / s) ** 2 + 1e-9
-    ox, oy = ox[keep], oy[keep]
-    # Integer sample indices (units of s) relative to the first position.
+    return n, s, ox[keep], oy[keep]
+
+
+def _surface_samples(terrain, px, py, n, s, ox, oy):
+    """Heights (len(py), len(px), S) of the footprint samples of the lattice px x py.
+
+    The samples of all positions lie on one tensor grid (shared x and y
+    coordinates), evaluated in one call.
+    """
     ix = (np.arange(px.size) * n)[:, None] + ox[None, :]
     iy = (np.arange(py.size) * n)[:, None] + oy[None, :]
     ux, cx = np.unique(ix, return_inverse=True)
@@ -218,8 +226,7 @@ def _surface_samples(terrain, px, py, step, radius):
     ys = py[0] + uy * s
     surface = getattr(terrain, "ground_height", None) or terrain.height
     h = np.asarray(surface(xs[None, :], ys[:, None]), dtype=np.float64)
-    z = h[cy[:, None, :], cx[None, :, :]]  # (ny_p, nx_p, S)
-    return z, np.column_stack([ox * s, oy * s])
+    return h[cy[:, None, :], cx[None, :, :]]
 
 
 def _plane_fit(z, offsets):
@@ -274,8 +281,14 @@ def ground_truth(terrain, grid: SafetyGrid, lander: LanderSpec | None = None, *,
                           "expected an integer >= 1")
     px, py, m = candidate_positions(grid, lander, max_positions_per_axis=max_positions_per_axis)
     radius = 0.5 * lander.footprint_diameter_m
-    z, offsets = _surface_samples(terrain, px, py, grid.cell / m, radius)
-    slope, rough = _plane_fit(z, offsets)
+    n, s, ox, oy = _footprint_lattice(grid.cell / m, radius)
+    offsets = np.column_stack([ox * s, oy * s])
+    slope = np.empty((py.size, px.size))
+    rough = np.empty((py.size, px.size))
+    rows = max(1, _MAX_SAMPLES // (px.size * len(ox)))  # bound memory on huge grids
+    for r0 in range(0, py.size, rows):
+        z = _surface_samples(terrain, px, py[r0:r0 + rows], n, s, ox, oy)
+        slope[r0:r0 + rows], rough[r0:r0 + rows] = _plane_fit(z, offsets)
     pos = {
         "slope": slope > math.radians(lander.max_slope_deg),
         "roughness": rough > lander.max_roughness_m,
@@ -314,7 +327,5 @@ def ground_truth(terrain, grid: SafetyGrid, lander: LanderSpec | None = None, *,
         rock_height_m=per_cell(rock_h, "max").astype(np.float32),
         grid=grid, lander=lander,
         params={"unsafe_fraction": float(unsafe_fraction), "positions_per_axis": m,
-                "samples_per_footprint": int(len(offsets)),
-                "sample_spacing_m": float(grid.cell / m / max(1, math.ceil(
-                    grid.cell / m / (radius / 3.0) - 1e-9)))},
+                "samples_per_footprint": int(len(ox)), "sample_spacing_m": float(s)},
     )

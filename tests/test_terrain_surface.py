@@ -4,6 +4,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import integrate, stats
 
 from landsafe.terrain import (
@@ -78,6 +80,10 @@ def test_noise_grid_path_matches_point_path():
     # Zero at lattice nodes, bounded, not constant.
     assert np.allclose(gradient_noise(np.arange(5.0), np.arange(5.0), seed=1), 0)
     assert 0.1 < a.std() and np.abs(a).max() < 1.0
+    # The float32 blend (used for octaves under 5 cm amplitude) stays within 2e-6.
+    p = np.random.default_rng(2).uniform(-1e4, 1e4, (2, 20000))
+    np.testing.assert_allclose(gradient_noise(p[0], p[1], seed=9, float32=True),
+                               gradient_noise(p[0], p[1], seed=9), atol=2e-6, rtol=0)
 
 
 def test_crater_depth_and_rim_on_flat_ground():
@@ -232,3 +238,20 @@ def test_spatial_index_finds_every_point_inside_every_disc(which):
     assert truth <= found  # nothing missed
     assert total == len(found)  # no duplicate pairs
     assert total < 5 * len(truth) + 1000  # and not points x discs
+
+
+_PROP_TERRAIN = []
+
+
+@settings(max_examples=20, deadline=None)
+@given(x0=st.floats(-60, 60), y0=st.floats(-60, 60), dx=st.floats(0.03, 3.0),
+       nx=st.integers(2, 40), ny=st.integers(2, 40))
+def test_property_grid_and_points_agree(x0, y0, dx, nx, ny):
+    if not _PROP_TERRAIN:
+        _PROP_TERRAIN.append(Terrain(SMALL, seed=21))
+    t = _PROP_TERRAIN[0]
+    xs = x0 + dx * np.arange(nx)
+    ys = y0 + dx * np.arange(ny)
+    grid = t.height(xs[None, :], ys[:, None])
+    pts = t.height(np.repeat(xs[None, :], ny, 0).ravel(), np.repeat(ys[:, None], nx, 1).ravel())
+    np.testing.assert_allclose(grid.ravel(), pts, atol=1e-6, rtol=0)
