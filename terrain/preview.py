@@ -88,11 +88,13 @@ def write_preview(terrain, path, *, center: tuple[float, float] = (0.0, 0.0),
             if n_r:
                 size = np.maximum(ra[:, 2], 2.0 * dx)  # at least a pixel or two
                 tall = ra[:, 3] > (lander or LanderSpec()).max_rock_height_m
+                colors = np.where(tall[:, None], [[1.0, 0.0, 1.0, 0.9]], [[1.0, 0.85, 0.2, 0.8]])
+                resolved = np.median(ra[:, 2]) > 2.5 * dx  # outlines once rocks span pixels
                 ax.add_collection(EllipseCollection(
                     size, size, np.zeros(n_r), units="xy", offsets=ra[:, :2],
                     offset_transform=ax.transData,
-                    facecolors=np.where(tall[:, None], [[1.0, 0.0, 1.0, 0.9]],
-                                        [[1.0, 0.85, 0.2, 0.7]]), edgecolors="none"))
+                    facecolors="none" if resolved else colors,
+                    edgecolors=colors if resolved else "none", linewidths=0.8))
     ax.set_xlim(ext[0], ext[1])
     ax.set_ylim(ext[2], ext[3])
     ax.set_xlabel("x east (m)")
