@@ -42,7 +42,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError, LandsafeError
 
-from .certainty import apply_observed, context_tier
+from .certainty import apply_observed, context_tier, resolve_context
 
 __all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
            "TIER_FEATURES"]
@@ -283,7 +283,8 @@ class BayesEngine:
     def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
         """s_p over the grid. Reads ``context["tier"]`` (must be this model's) and the
         optional ``observed`` layer (False -> NaN)."""
-        if context is not None:
+        context = resolve_context(features, context)
+        if context:
             tier = context_tier(context, features)
             if tier != self.tier:
                 raise ConfigError(f"context.tier: {tier} is not allowed for a tier-{self.tier}"
@@ -375,6 +376,7 @@ class TieredBayes:
 
     def assess(self, features: Mapping, context: Mapping | None = None) -> np.ndarray:
         """s_p with the model of ``context["tier"]`` (else inferred from the features)."""
+        context = resolve_context(features, context)
         return self.model(context_tier(context, features)).assess(features, context)
 
     def to_dict(self) -> dict:

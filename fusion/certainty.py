@@ -8,14 +8,21 @@ certainty input        read from (first found)                                 i
 =====================  =====================================================  =============
 reflectance (r, l)     ``<sensor>_intensity`` layer / its median over valid     1.0 (LIGHT)
                        cells (relative brightness; no calibrated unit)
-incidence (r, l) rad   ``<sensor>_incidence`` layer                             0 (nadir)
-range (r, c, l)        ``range[<sensor>]`` (layer or scalar), else             0.5 (DISTANT)
+incidence (r, l) rad   ``<sensor>_incidence``, else ``incidence_angle`` layer   0 (nadir)
+range (r, c, l)        ``range[<sensor>]`` (layer or scalar),                   0.5 (DISTANT)
+                       ``range_<sensor>``, ``<sensor>_range``, else
                        ``meta["altitude"]``; normalised as
                        (r - range_min) / (range_max - range_min) with
                        ``meta["sensors"][<sensor>]``
 sun_angle (c) rad      ``meta["sun"]["elevation_deg"]``                         45 deg
 angular_motion (c)     norm of ``meta["angular_rate"]`` (rad/s)                 0 rad/s
 =====================  =====================================================  =============
+
+The names match ``landsafe.fusion.features.AUX_LAYERS`` (``FeatureSet.aux``). If
+the features passed to an engine are a ``FeatureSet`` and the context has no
+``aux``, its ``.aux``, ``.observed`` and ``.tier`` are used
+(:func:`resolve_context`). ``context["observed"]`` (bool layer) = False gives NaN
+scores.
 
 NaN entries of a layer take the value of the last column. Layers are looked
 up in ``context`` itself and then in ``context["aux"]``; the frame meta is
@@ -30,13 +37,27 @@ from collections.abc import Mapping
 import numpy as np
 
 __all__ = ["SENSORS", "active_sensors", "apply_observed", "certainty_inputs", "context_layer",
-           "context_meta", "context_tier"]
+           "context_meta", "context_tier", "resolve_context"]
 
 SENSORS = ("radar", "camera", "lidar")
 _TIER_SENSORS = {1: ("radar",), 2: ("radar", "camera"), 3: ("radar", "camera", "lidar")}
 
 DEFAULT_SUN_ELEVATION_RAD = math.radians(45.0)
 DEFAULT_RANGE_NORM = 0.5
+
+
+def resolve_context(features, context: Mapping | None) -> dict:
+    """The context, completed from a ``FeatureSet`` (``.aux``, ``.observed``, ``.tier``)."""
+    ctx = dict(context or {})
+    aux = getattr(features, "aux", None)
+    if isinstance(aux, Mapping) and "aux" not in ctx:
+        ctx["aux"] = aux
+        if "observed" not in ctx and getattr(features, "observed", None) is not None:
+            ctx["observed"] = features.observed
+    if ctx.get("tier") is None and context_meta(ctx).get("tier") is None and \
+            getattr(features, "tier", None) is not None:
+        ctx["tier"] = features.tier
+    return ctx
 
 
 def context_meta(context: Mapping | None) -> Mapping:
@@ -99,8 +120,9 @@ def _range_norm(context, sensor):
     ranges = context_layer(context, "range")
     if isinstance(ranges, Mapping):
         rng = ranges.get(sensor)
-    if rng is None:
-        rng = context_layer(context, f"{sensor}_range")
+    for key in (f"range_{sensor}", f"{sensor}_range"):
+        if rng is None:
+            rng = context_layer(context, key)
     if rng is None:
         rng = meta.get("altitude")
     spec = (meta.get("sensors") or {}).get(sensor) or {}
@@ -141,6 +163,8 @@ def certainty_inputs(sensor: str, context: Mapping | None) -> dict:
         }
     inten = context_layer(context, f"{sensor}_intensity")
     inc = context_layer(context, f"{sensor}_incidence")
+    if inc is None:
+        inc = context_layer(context, "incidence_angle")
     return {
         "reflectance": 1.0 if inten is None else _relative_intensity(inten),
         "incidence": 0.0 if inc is None else _fill(inc, 0.0),

@@ -21,7 +21,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError, LandsafeError
 
-from .certainty import active_sensors, apply_observed, context_tier
+from .certainty import active_sensors, apply_observed, context_tier, resolve_context
 from .fuzzy import FuzzyEngine, _sensor_features
 from .membership import DATA_DIR
 
@@ -234,6 +234,7 @@ class EvidentialEngine:
         Cells no sensor observed are vacuous (m_theta = 1); ``score`` is NaN there
         (no evidence at all), like the other engines.
         """
+        context = resolve_context(features, context)
         tier = context_tier(context, features)
         parts = self.fuzzy.partitions(context, features)
         shape = np.shape(next(iter(features.values())))

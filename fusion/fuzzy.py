@@ -23,7 +23,13 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError
 
-from .certainty import active_sensors, apply_observed, certainty_inputs, context_tier
+from .certainty import (
+    active_sensors,
+    apply_observed,
+    certainty_inputs,
+    context_tier,
+    resolve_context,
+)
 from .membership import load_membership, resolve_partition
 from .rules import NORMS, load_rule_tables
 
@@ -193,6 +199,7 @@ class FuzzyEngine:
 
     def assess_layers(self, features: Mapping, context: Mapping | None = None) -> dict:
         """Score s_f plus every sensor's score ``s_<sensor>`` and certainty ``beta_<sensor>``."""
+        context = resolve_context(features, context)
         tier = context_tier(context, features)
         parts = self.partitions(context, features)
         shape = np.shape(next(iter(features.values())))

@@ -65,3 +65,29 @@ def test_tier_selects_sensors(rng):
     np.testing.assert_array_equal(t1["score"], t1["s_radar"])
     t2 = eng.assess_layers(dict(feat, craters=feat["rocks"]), {"tier": 2})
     assert "s_camera" in t2 and "s_lidar" not in t2
+
+
+def test_featureset_aux_layers_are_used(rng):
+    """A FeatureSet from the features stage brings its aux layers, observed mask, tier."""
+    from landsafe.fusion.features import FeatureSet
+
+    shape = (5, 8)
+    feat = random_features(rng, shape)
+    aux = {"lidar_intensity": rng.uniform(0.05, 2.0, shape),
+           "incidence_angle": rng.uniform(0.0, 1.4, shape),
+           "range_lidar": rng.uniform(10.0, 1000.0, shape),
+           "range_radar": rng.uniform(50.0, 12000.0, shape)}
+    observed = rng.random(shape) < 0.8
+    fs = FeatureSet(features=feat, aux=aux, observed=observed, observed_by={}, tier=3,
+                    grid=None)
+    base = {"lander": LANDER, "meta": context(rng, shape)["meta"]}
+    explicit = dict(base, tier=3, observed=observed,
+                    lidar_intensity=aux["lidar_intensity"],
+                    lidar_incidence=aux["incidence_angle"], radar_incidence=aux["incidence_angle"],
+                    range={"lidar": aux["range_lidar"], "radar": aux["range_radar"]})
+    for eng in (FuzzyEngine(), EvidentialEngine()):
+        got = eng.assess(fs, base)
+        np.testing.assert_array_equal(got, eng.assess(feat, explicit))
+        assert np.isnan(got[~observed]).all()
+    beta = FuzzyEngine().assess_layers(fs, base)["beta_lidar"]
+    assert np.ptp(beta) > 0                       # the per-cell layers were read

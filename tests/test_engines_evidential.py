@@ -121,3 +121,16 @@ def test_evidential_scores_in_unit_interval(seed, score):
     feat = random_features(rng, (8,), nan_frac=0.2)
     s = EvidentialEngine(score=score).assess(feat, context(rng, (8,)))
     assert np.all((s[np.isfinite(s)] >= 0) & (s[np.isfinite(s)] <= 1))
+
+
+@pytest.mark.parametrize("name,scale", [("radar_slope", 0.05), ("lidar_slope", 0.05),
+                                        ("camera_roughness", 0.001), ("lidar_roughness", 0.05)])
+def test_evidential_score_monotone_in_slope_and_roughness(name, scale):
+    rng = np.random.default_rng(11)
+    f = random_features(rng, (20_000,))
+    ctx = context(rng, (20_000,))
+    eng = EvidentialEngine()
+    base = eng.assess(f, ctx)
+    g = dict(f)
+    g[name] = f[name] + scale * rng.random(20_000)
+    assert np.all(eng.assess(g, ctx) <= base + 1e-12)
