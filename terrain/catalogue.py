@@ -116,14 +116,19 @@ class Catalogue:
                         dtype=np.float64).reshape(-1, 5)
 
     # -- serialisation -------------------------------------------------------
-    def to_dict(self) -> dict:
+    def to_dict(self, *, shapes: bool = True) -> dict:
+        """Plain dict of item dicts. ``shapes=False`` drops the rocks' ``outline``,
+        ``rotation`` and ``ground_z`` (about 4x smaller; not an exact round trip)."""
         out = {}
         for name in _KINDS:
             items = []
             for it in getattr(self, name):
                 d = dataclasses.asdict(it)
                 if "outline" in d:
-                    d["outline"] = list(d["outline"])
+                    if shapes:
+                        d["outline"] = list(d["outline"])
+                    else:
+                        del d["outline"], d["rotation"], d["ground_z"]
                 items.append(d)
             out[name] = items
         return out
@@ -141,8 +146,8 @@ class Catalogue:
             kw[name] = tuple(items)
         return cls(**kw)
 
-    def to_json(self, *, indent: int | None = None) -> str:
-        return json.dumps(self.to_dict(), indent=indent)
+    def to_json(self, *, indent: int | None = None, shapes: bool = True) -> str:
+        return json.dumps(self.to_dict(shapes=shapes), indent=indent)
 
     @classmethod
     def from_json(cls, text: str) -> Catalogue:

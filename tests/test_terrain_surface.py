@@ -187,6 +187,9 @@ def test_catalogue_json_round_trip(terrain, tmp_path):
     assert set(d) == {"craters", "rocks", "hills", "ridges"}
     assert {"x", "y", "diameter", "height"} <= set(d["rocks"][0])
     assert {"x", "y", "diameter", "depth", "rim_height"} <= set(d["craters"][0])
+    small = Catalogue.from_json(cat.to_json(shapes=False))
+    assert [(r.x, r.height) for r in small.rocks] == [(r.x, r.height) for r in cat.rocks]
+    assert small.rocks[0].outline == () and small.craters == cat.craters
     # An analytic terrain rebuilt from the catalogue's rocks reproduces them.
     r = Rock(x=1.0, y=2.0, diameter=1.0, height=0.4)
     t = AnalyticTerrain(rocks=[r])
