@@ -92,8 +92,9 @@ def _check_inputs(image, sun_elevation, gsd) -> np.ndarray:
 def background_ratio(image: np.ndarray, *, block: int = 32) -> np.ndarray:
     """Image divided by its coarse local background level.
 
-    The background is the median of ``block × block`` tiles (robust to the
-    shadows and highlights inside a tile), interpolated bilinearly back to full
+    The background is the median of each ``block × block`` tile (from a regular
+    subsample of at most 16 × 16 of its pixels; robust to the shadows and
+    highlights inside the tile), interpolated bilinearly back to full
     resolution.  NaN pixels stay NaN.
 
     Returns
@@ -104,28 +105,37 @@ def background_ratio(image: np.ndarray, *, block: int = 32) -> np.ndarray:
     h, w = img.shape
     block = int(max(4, min(block, h, w)))
     ty, tx = max(1, h // block), max(1, w // block)
-    crop = img[: ty * block, : tx * block].reshape(ty, block, tx, block)
-    tiles = np.nanmedian(crop.transpose(0, 2, 1, 3).reshape(ty, tx, -1), axis=2)
+    step = max(1, block // 16)
+    crop = img[: ty * block, : tx * block].reshape(ty, block, tx, block)[:, ::step, :, ::step]
+    samples = crop.transpose(0, 2, 1, 3).reshape(ty, tx, -1)
+    if np.isnan(samples).any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN tiles: filled below
+            tiles = np.nanmedian(samples, axis=2)
+    else:
+        tiles = np.median(samples, axis=2)
     good = np.isfinite(tiles) & (tiles > 0)
     if not good.any():
         return np.full_like(img, np.nan)
     if not good.all():  # fill empty tiles with the nearest good one
         _, (iy, ix) = ndimage.distance_transform_edt(~good, return_indices=True)
         tiles = tiles[iy, ix]
-    # bilinear upsampling with tile centres at (k + 0.5) * block
-    ry = np.clip((np.arange(h) + 0.5) / block - 0.5, 0, ty - 1)
-    rx = np.clip((np.arange(w) + 0.5) / block - 0.5, 0, tx - 1)
-    y0 = np.minimum(ry.astype(int), ty - 2) if ty > 1 else np.zeros(h, int)
-    x0 = np.minimum(rx.astype(int), tx - 2) if tx > 1 else np.zeros(w, int)
-    fy = (ry - y0).astype(np.float32)[:, None]
-    fx = (rx - x0).astype(np.float32)[None, :]
-    y1 = np.minimum(y0 + 1, ty - 1)
-    x1 = np.minimum(x0 + 1, tx - 1)
     t = tiles.astype(np.float32)
-    top = t[y0][:, x0] * (1 - fx) + t[y0][:, x1] * fx
-    bot = t[y1][:, x0] * (1 - fx) + t[y1][:, x1] * fx
-    bg = top * (1 - fy) + bot * fy
+    # separable bilinear upsampling, tile centres at (k + 0.5) * block
+    a = _interp_axis(t, h, block, axis=0)  # (h, tx)
+    bg = _interp_axis(a, w, block, axis=1)  # (h, w)
     return img / bg
+
+
+def _interp_axis(t: np.ndarray, n: int, block: int, axis: int) -> np.ndarray:
+    m = t.shape[axis]
+    pos = np.clip((np.arange(n) + 0.5) / block - 0.5, 0, m - 1)
+    i0 = np.minimum(pos.astype(int), max(m - 2, 0))
+    i1 = np.minimum(i0 + 1, m - 1)
+    f = (pos - i0).astype(np.float32)
+    if axis == 0:
+        return t[i0] * (1 - f)[:, None] + t[i1] * f[:, None]
+    return t[:, i0] * (1 - f)[None, :] + t[:, i1] * f[None, :]
 
 
 @dataclass

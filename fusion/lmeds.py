@@ -35,6 +35,8 @@ whose window holds fewer than ``min_valid`` finite heights get NaN.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
@@ -149,6 +151,21 @@ def lmeds_planes(
         Gradients in metres per grid step (divide by the spacing for slopes).
     """
     z, min_valid = _check(z, window, n_subsets, min_valid)
+    with _single_threaded_blas():
+        return _lmeds_planes(z, window, n_subsets, seed, min_valid, inlier_k)
+
+
+def _single_threaded_blas():
+    """The products here are tiny ((n, 3) @ (3, w*w)): BLAS threads only add overhead
+    (3x slower with 2 threads on a loaded machine), so run them on one thread."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _lmeds_planes(z, window, n_subsets, seed, min_valid, inlier_k):
     ny, nx = z.shape
     nan = np.full(z.shape, np.nan)
     if ny < window or nx < window:

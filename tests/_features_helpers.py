@@ -70,3 +70,92 @@ def supersampled(fn, shape, factor=4):
     """Render at ``factor``× resolution and average down (anti-aliasing)."""
     big = fn((shape[0] * factor, shape[1] * factor), factor)
     return big.reshape(shape[0], factor, shape[1], factor).mean(axis=(1, 3))
+
+
+# ---------------------------------------------------------------------------
+# Analytic range images and rendered frames (shared, cached per session)
+# ---------------------------------------------------------------------------
+
+SENSORS_META = {
+    "radar": {"fov_deg": 24.0, "shape": [10, 10]},
+    "camera": {"fov_deg": 10.0, "shape": [256, 256]},
+    "lidar": {"fov_deg": 66.0, "shape": [100, 100]},
+}
+
+
+def plane_hits(pose, shape, fov_deg, plane):
+    """Analytic range and XYZ of every pixel ray on the plane ``z = a x + b y + c``."""
+    from landsafe.render.geometry import pixel_directions, rays_world
+
+    o, d = rays_world(pose, pixel_directions(tuple(shape), fov_deg))
+    a, b, c = plane
+    t = (a * o[0] + b * o[1] + c - o[2]) / (d[..., 2] - a * d[..., 0] - b * d[..., 1])
+    return t, o + t[..., None] * d
+
+
+def analytic_frame(pose, plane, *, altitude=None, tier=3, active=("radar", "camera", "lidar"),
+                   sensors=None, sun=(30.0, 135.0), seed=0):
+    """Observation dict + onboard meta of a textured plane seen by ideal sensors."""
+    from landsafe.render.geometry import Sun
+
+    sensors = sensors or SENSORS_META
+    rr, _ = plane_hits(pose, sensors["radar"]["shape"], sensors["radar"]["fov_deg"], plane)
+    lr, _ = plane_hits(pose, sensors["lidar"]["shape"], sensors["lidar"]["fov_deg"], plane)
+    cr, cp = plane_hits(pose, sensors["camera"]["shape"], sensors["camera"]["fov_deg"], plane)
+    rng = np.random.default_rng(seed)
+    cam = 20 + 2 * np.sin(cp[..., 0]) * np.cos(1.3 * cp[..., 1]) + rng.normal(0, 0.2, cr.shape)
+    obs = {
+        "radar_range": rr.astype(np.float32),
+        "lidar_range": lr.astype(np.float32),
+        "lidar_intensity": np.ones(lr.shape, np.float32),
+        "camera": cam.astype(np.float32),
+    }
+    alt = float(pose[2, 3] - plane[2]) if altitude is None else altitude
+    meta = {"index": 0, "time": 0.0, "tier": tier, "active": list(active), "altitude": alt,
+            "nav_pose": np.asarray(pose).tolist(), "angular_rate": [0.0, 0.0, 0.0],
+            "sun": Sun(*sun).to_dict(), "sensors": sensors}
+    return obs, meta, cp
+
+
+_RENDER_CACHE: dict = {}
+
+
+def rendered(name):
+    """Small Mitsuba renders shared by the rendered tests (cached per session)."""
+    if name in _RENDER_CACHE:
+        return _RENDER_CACHE[name]
+    from _render_helpers import make_frame
+
+    from landsafe.render import SensorRig, Sun, render_frame
+    from landsafe.render.geometry import nadir_pose
+    from landsafe.terrain import AnalyticTerrain, Crater, Rock
+
+    rig = SensorRig().replace(camera={"shape": (256, 256)})
+    if name == "craters":
+        # 300 m: camera footprint 52 m, gsd 0.2 m; craters 1.2-9 m (6-44 px)
+        spec = [(-14, 12, 9.0), (9, 14, 6.0), (-12, -11, 4.0), (12, -9, 3.0), (0, 0, 5.0),
+                (-2, 16, 2.5), (19, 2, 3.5), (-19, 0, 2.2), (3, -17, 1.4), (-5, -3, 1.2)]
+        craters = [Crater(x=float(x), y=float(y), diameter=d, depth=0.2 * d,
+                          rim_height=0.04 * d) for x, y, d in spec]
+        terrain = AnalyticTerrain(craters=craters)
+        frame = make_frame(nadir_pose([0.0, 0.0, 300.0], yaw=0.2))
+        sun = Sun(30.0, 135.0)
+    elif name == "rocks":
+        # 100 m: footprint 17.5 m, gsd 0.068 m; rocks 0.35-1.2 m (5-18 px), h/D 0.3-0.7
+        rocks = []
+        for i, hd in enumerate((0.3, 0.5, 0.7)):
+            for j, d in enumerate((0.35, 0.55, 0.8, 1.2)):
+                rocks.append(Rock(x=-6.0 + 4.0 * j, y=-5.0 + 5.0 * i, diameter=d, height=hd * d))
+        terrain = AnalyticTerrain(rocks=rocks)
+        frame = make_frame(nadir_pose([0.0, 0.0, 100.0]))
+        sun = Sun(30.0, 250.0)
+    elif name == "plane":
+        terrain = AnalyticTerrain(z0=4.0, slope_deg=6.0, azimuth_deg=40.0)
+        frame = make_frame(nadir_pose([3.0, -2.0, 250.0], yaw=0.3, tilt=(0.03, -0.02)),
+                           ground_z=4.0)
+        sun = Sun(35.0, 200.0)
+    else:
+        raise KeyError(name)
+    obs = render_frame(terrain, frame, rig, sun, seed=3)
+    _RENDER_CACHE[name] = (terrain, frame, obs)
+    return _RENDER_CACHE[name]
