@@ -174,7 +174,8 @@ class Partition:
             elif k == n - 1:
                 out[lab] = ramp(n - 2)
             else:
-                out[lab] = np.minimum(ramp(k - 1), 1.0 - ramp(k))
+                # = min(r_{k-1}, 1 - r_k): the ramps never overlap (Ruspini)
+                out[lab] = ramp(k - 1) - ramp(k)
         return out
 
     def trapezoids(self, lo: float, hi: float) -> dict:

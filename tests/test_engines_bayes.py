@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 from _engines_helpers import random_features
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sklearn.naive_bayes import BernoulliNB, GaussianNB
 
 from landsafe.fusion import BayesEngine
@@ -110,3 +112,24 @@ def test_json_round_trip_and_wrong_schema(rng, tmp_path):
         tb.model(3).assess(_labelled(rng, 5, 1)[0], {"tier": 1})
     with pytest.raises(LandsafeError, match="both classes"):
         BayesEngine(1).fit(data[1][0], np.ones(1500))
+
+
+_MODEL = {}
+
+
+def _model():
+    if not _MODEL:
+        rng = np.random.default_rng(3)
+        f, y = _labelled(rng, 2000, 3)
+        _MODEL[3] = BayesEngine(3).fit(f, y)
+    return _MODEL[3]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.one_of(st.floats(-1e3, 1e3), st.just(np.nan)), min_size=6, max_size=6))
+def test_bayes_scores_in_unit_interval(vals):
+    eng = _model()
+    f = {k: np.array([v]) for k, v in zip(eng.features, vals, strict=True)}
+    s = eng.predict_safety(f)[0]
+    assert np.isnan(s) == all(np.isnan(vals))
+    assert np.isnan(s) or 0.0 <= s <= 1.0
