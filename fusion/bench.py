@@ -10,6 +10,7 @@ cell.
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -98,6 +99,7 @@ def bench_engines() -> dict:
         "fuzzy", "bayes", "evidential", "fusion_min", "fusion_max", "fusion_avg"))
     out["total_with_learned_s"] = out["total_min_max_avg_s"] + out["fusion_learned_median_s"]
     out["target_total_s"] = 1.0
+    out["load_avg_1min"] = os.getloadavg()[0]  # shared machines: timings scale with load
     return out
 
 
