@@ -10,6 +10,9 @@ import argparse
 
 __all__ = ["register"]
 
+#: Mirrors landsafe.render.scene.DEFAULT_VERTEX_BUDGET (kept here so --help needs no numpy).
+DEFAULT_VERTEX_BUDGET = 1_000_000
+
 
 def _altitude(text: str) -> float:
     v = float(text)
@@ -49,7 +52,7 @@ def _cmd_frame(args) -> int:
     frame = descent.frames[0]
     with console.status(f"rendering {', '.join(frame.active)} at {args.altitude:g} m"):
         obs = render_frame(terrain, frame, rig, sun, seed=args.noise_seed,
-                           noise=not args.no_noise)
+                           noise=not args.no_noise, vertex_budget=args.vertex_budget)
     paths = write_frame(obs, args.out)
     for p in paths:
         print(p)
@@ -74,4 +77,6 @@ def register(sub) -> None:
     f.add_argument("--noise-seed", type=int, default=0, help="sensor noise seed")
     f.add_argument("--no-noise", action="store_true", help="noise-free sensors")
     f.add_argument("--camera-size", type=int, default=0, help="camera rows = cols (default 1024)")
+    f.add_argument("--vertex-budget", type=int, default=DEFAULT_VERTEX_BUDGET,
+                   help=f"mesh vertex budget (default {DEFAULT_VERTEX_BUDGET})")
     f.set_defaults(func=_cmd_frame)

@@ -315,7 +315,7 @@ def aligned_empty(n, dtype=np.float32, align=64) -> np.ndarray:
 
 
 def _part1by1(v):
-    v = v.astype(np.uint64) & 0xFFFF
+    v = v.astype(np.uint32) & 0xFFFF
     v = (v | (v << 8)) & 0x00FF00FF
     v = (v | (v << 4)) & 0x0F0F0F0F
     v = (v | (v << 2)) & 0x33333333
@@ -323,24 +323,28 @@ def _part1by1(v):
     return v
 
 
+#: Bit-spread table of 10-bit integers (Morton interleaving).
+_MORTON10 = _part1by1(np.arange(1024))
+
+
 def morton_order(d: np.ndarray) -> np.ndarray:
     """Permutation sorting ray directions ``d`` (n, 3) along a 2-D Morton curve.
 
     Directions are projected onto the plane normal to their mean (a gnomonic
-    projection), quantised to 16 bits per axis and interleaved.
+    projection), quantised to 10 bits per axis and interleaved.
     """
     m = d.mean(axis=0)
     m /= np.linalg.norm(m)
     a = np.cross(m, [1.0, 0.0, 0.0] if abs(m[0]) < 0.9 else [0.0, 1.0, 0.0])
     a /= np.linalg.norm(a)
     b = np.cross(m, a)
-    w = d @ m
-    w = np.where(np.abs(w) < 1e-9, 1e-9, w)
-    u, v = (d @ a) / w, (d @ b) / w
-    def q(x):
-        lo, hi = x.min(), x.max()
-        return ((x - lo) / max(hi - lo, 1e-30) * 65535.0).astype(np.uint64)
-    code = _part1by1(q(u)) | (_part1by1(q(v)) << np.uint64(1))
+    basis = np.stack([a, b, m], axis=1)
+    q = d @ basis
+    w = np.where(np.abs(q[:, 2]) < 1e-9, 1e-9, q[:, 2])
+    uv = q[:, :2] / w[:, None]
+    lo, hi = uv.min(0), uv.max(0)
+    iq = ((uv - lo) / np.maximum(hi - lo, 1e-30) * 1023.0).astype(np.uint32)
+    code = _MORTON10[iq[:, 0]] | (_MORTON10[iq[:, 1]] << np.uint32(1))
     return np.argsort(code, kind="stable")
 
 
@@ -491,6 +495,7 @@ class FrameScene:
         return Hits(t=t, points=pts, normals=nrm, albedo=None, prim=prim)
 
     def _refine(self, origins, directions, prim) -> Hits:
+        """Exact float64 ray-triangle-plane distances for the triangles Embree hit."""
         n = len(directions)
         ok = prim >= 0
         t = np.full(n, np.nan)
@@ -498,29 +503,24 @@ class FrameScene:
         nrm = np.full((n, 3), np.nan)
         alb = None if self.mesh.albedo is None else np.full(n, np.nan)
         if ok.any():
-            f = self.mesh.faces[prim[ok]].astype(np.int64)
-            v0, v1, v2 = (self.mesh.vertices[f[:, i]] for i in range(3))
-            ng = np.cross(v1 - v0, v2 - v0)
-            ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+            f = self.mesh.faces[prim[ok]]
+            vt = self.mesh.vertices
+            v0 = vt[f[:, 0]]
+            e1 = vt[f[:, 1]] - v0
+            e2 = vt[f[:, 2]] - v0
+            ng = np.empty_like(e1)
+            ng[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+            ng[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+            ng[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+            ng /= np.sqrt((ng * ng).sum(1))[:, None]
             o, d = origins[ok], directions[ok]
-            tt = np.einsum("ij,ij->i", v0 - o, ng) / np.einsum("ij,ij->i", d, ng)
+            tt = ((v0 - o) * ng).sum(1) / (d * ng).sum(1)
             t[ok] = tt
-            p = o + tt[:, None] * d
-            pts[ok] = p
+            pts[ok] = o + tt[:, None] * d
             nrm[ok] = ng
-            if alb is not None:
-                # barycentric interpolation of the vertex albedo
-                e1, e2, ep = v1 - v0, v2 - v0, p - v0
-                d11 = np.einsum("ij,ij->i", e1, e1)
-                d12 = np.einsum("ij,ij->i", e1, e2)
-                d22 = np.einsum("ij,ij->i", e2, e2)
-                dp1 = np.einsum("ij,ij->i", ep, e1)
-                dp2 = np.einsum("ij,ij->i", ep, e2)
-                den = d11 * d22 - d12 * d12
-                b1 = (d22 * dp1 - d12 * dp2) / den
-                b2 = (d11 * dp2 - d12 * dp1) / den
+            if alb is not None:  # mean of the triangle's vertex albedos
                 a = self.mesh.albedo
-                alb[ok] = (1 - b1 - b2) * a[f[:, 0]] + b1 * a[f[:, 1]] + b2 * a[f[:, 2]]
+                alb[ok] = (a[f[:, 0]] + a[f[:, 1]] + a[f[:, 2]]) / 3.0
         return Hits(t=t, points=pts, normals=nrm, albedo=alb, prim=prim)
 
     def albedo_at(self, hits: Hits) -> np.ndarray:

@@ -96,7 +96,7 @@ class RadarSpec:
         default=0.5, metadata=bounds(1e-4, 100.0, doc="range std of the pulse shape")
     )
     snr_db_at_1km: float = field(
-        default=70.0, metadata=bounds(-50.0, 200.0, doc="peak amplitude SNR (dB), nadir 1 km")
+        default=90.0, metadata=bounds(-50.0, 200.0, doc="peak amplitude SNR (dB), nadir 1 km")
     )
     noise: bool = True
     estimator: str = field(default="peak", metadata=choices("peak", "leading_edge"))

@@ -1,0 +1,193 @@
+"""Render benchmarks for ``landsafe bench`` (medians; targets from the issue).
+
+Targets on the 2-core reference machine: camera 1024^2 at 4 spp <= 1.5 s
+warm, lidar 100^2 <= 10 ms, radar 10x10 <= 5 ms per frame, and the ray path
+(Morton-sorted, aligned, ``ray_intersect_preliminary`` + float64 refinement)
+at >= 0.8x the ray rate of plain ``scene.ray_intersect`` on the same rays.
+"""
+
+from __future__ import annotations
+
+import functools
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from landsafe.terrain.benchutil import median_time
+
+__all__ = ["BENCHMARKS"]
+
+
+class _Hills:
+    """Analytic rolling terrain with pits (a stand-in that costs nothing to evaluate)."""
+
+    def height(self, x, y):
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        return (20 * np.sin(x / 90.0) * np.cos(y / 70.0) + 2 * np.sin(x / 3.1 + y / 4.3)
+                + 0.5 * np.sin(x / 0.7) * np.cos(y / 0.9))
+
+
+@functools.cache
+def _terrain():
+    try:
+        from landsafe.terrain import Terrain, TerrainSpec
+
+        return Terrain(TerrainSpec(), seed=1)
+    except Exception:  # terrain package unavailable: analytic stand-in
+        return _Hills()
+
+
+def _pose(alt):
+    from landsafe.render.geometry import nadir_pose
+
+    return nadir_pose([0.0, 0.0, alt + 0.0], tilt=(0.02, -0.015))
+
+
+@functools.cache
+def _scene(alt: float, active: tuple, with_sun: bool):
+    from landsafe.render import SensorRig, Sun
+    from landsafe.render.scene import build_scene
+
+    rig = SensorRig()
+    t = _terrain()
+    gz = float(np.asarray(t.height(np.array([0.0]), np.array([0.0])))[0])
+    pose = _pose(alt + gz)
+    fs = build_scene(t, pose, rig, active, sun=Sun(30, 135) if with_sun else None)
+    _ = fs.scene
+    return fs, pose, rig
+
+
+def bench_camera_warm() -> dict:
+    from landsafe.render.camera import render_radiance
+
+    fs, pose, rig = _scene(3000.0, ("radar", "camera"), True)
+    r = median_time(lambda: render_radiance(fs, pose, rig.camera, seed=1), repeat=3, warmup=1)
+    return {**r, "target_s": 1.5, "shape": list(rig.camera.shape), "spp": rig.camera.spp}
+
+
+_COLD = """
+import time, numpy as np
+t0 = time.perf_counter()
+from landsafe.render import SensorRig, Sun
+from landsafe.render.camera import render_radiance
+from landsafe.render.geometry import nadir_pose
+from landsafe.render.scene import build_scene
+class H:
+    def height(self, x, y):
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        return 20 * np.sin(x / 90.0) * np.cos(y / 70.0) + 2 * np.sin(x / 3.1 + y / 4.3)
+rig = SensorRig(); pose = nadir_pose([0, 0, 3000.0])
+fs = build_scene(H(), pose, rig, ("camera",), sun=Sun(30, 135), vertex_budget=300000)
+_ = fs.scene
+t1 = time.perf_counter()
+render_radiance(fs, pose, rig.camera, seed=1)
+t2 = time.perf_counter()
+print(t2 - t1, t1 - t0)
+"""
+
+
+def bench_camera_cold() -> dict:
+    """First 1024^2 render in a fresh process (JIT compile included)."""
+    runs, setup = [], []
+    for _ in range(2):
+        out = subprocess.run([sys.executable, "-c", _COLD], capture_output=True, text=True,
+                             check=True)
+        a, b = (float(v) for v in out.stdout.split()[-2:])
+        runs.append(a)
+        setup.append(b)
+    return {"median_s": float(np.median(runs)), "runs": runs,
+            "process_setup_s": float(np.median(setup))}
+
+
+def bench_lidar() -> dict:
+    from landsafe.render.lidar import render_lidar
+
+    fs, pose, rig = _scene(600.0, ("radar", "camera", "lidar"), True)
+    rng = np.random.default_rng(0)
+    r = median_time(lambda: render_lidar(fs, pose, rig.lidar, rng=rng), repeat=15, warmup=3)
+    return {**r, "target_s": 0.010, "shape": list(rig.lidar.shape)}
+
+
+def bench_radar() -> dict:
+    from landsafe.render.radar import render_radar
+
+    fs, pose, rig = _scene(600.0, ("radar", "camera", "lidar"), True)
+    rng = np.random.default_rng(0)
+    r = median_time(lambda: render_radar(fs, pose, rig.radar, rng=rng), repeat=15, warmup=3)
+    return {**r, "target_s": 0.005, "beams": list(rig.radar.shape),
+            "subrays": rig.radar.subrays}
+
+
+def bench_scene_build() -> dict:
+    """Mesh + BVH at the default vertex budget (tier 3 frame, 600 m)."""
+    from landsafe.render import SensorRig, Sun
+    from landsafe.render.scene import DEFAULT_VERTEX_BUDGET, build_scene
+
+    rig = SensorRig()
+    t = _terrain()
+    gz = float(np.asarray(t.height(np.array([0.0]), np.array([0.0])))[0])
+    pose = _pose(600.0 + gz)
+    mesh_s, bvh_s, nverts = [], [], 0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        fs = build_scene(t, pose, rig, ("radar", "camera", "lidar"), sun=Sun(30, 135))
+        t1 = time.perf_counter()
+        _ = fs.scene
+        t2 = time.perf_counter()
+        mesh_s.append(t1 - t0)
+        bvh_s.append(t2 - t1)
+        nverts = fs.mesh.vertex_count
+        del fs
+    total = [a + b for a, b in zip(mesh_s, bvh_s, strict=True)]
+    return {"median_s": float(np.median(total)), "mesh_median_s": float(np.median(mesh_s)),
+            "bvh_median_s": float(np.median(bvh_s)), "vertices": int(nverts),
+            "vertex_budget": DEFAULT_VERTEX_BUDGET, "terrain": type(t).__name__}
+
+
+def bench_ray_rate() -> dict:
+    """Rays/s of FrameScene.cast vs plain scene.ray_intersect on the same rays."""
+    import drjit as dr
+
+    from landsafe.render.geometry import pixel_directions, rays_world
+
+    fs, pose, rig = _scene(600.0, ("radar", "camera", "lidar"), True)
+    mi = fs.mi
+    out = {}
+    for n in (100, 256):
+        o, d = rays_world(pose, pixel_directions((n, n), rig.lidar.fov_deg))
+        d = d.reshape(-1, 3)
+        # a scan order that is not coherent (interleaved rows), as rays often arrive
+        perm = np.random.default_rng(0).permutation(len(d))
+        d = d[perm]
+        ol = np.broadcast_to(o - fs.offset, d.shape).astype(np.float32)
+        ds = d.astype(np.float32)
+
+        def plain(ol=ol, ds=ds):
+            ray = mi.Ray3f(mi.Point3f(ol[:, 0], ol[:, 1], ol[:, 2]),
+                           mi.Vector3f(ds[:, 0], ds[:, 1], ds[:, 2]))
+            si = fs.scene.ray_intersect(ray)
+            dr.eval(si.t, si.p, si.n, si.prim_index)
+            return np.array(si.t), np.array(si.prim_index)
+
+        def ours(o=o, d=d):
+            return fs.cast(o, d)
+
+        tp = median_time(plain, repeat=9, warmup=2)["median_s"]
+        to = median_time(ours, repeat=9, warmup=2)["median_s"]
+        out[f"rays{n * n}_ours_per_s"] = len(d) / to
+        out[f"rays{n * n}_plain_per_s"] = len(d) / tp
+        out[f"rays{n * n}_ratio"] = tp / to
+    out["target_ratio"] = 0.8
+    return out
+
+
+BENCHMARKS = {
+    "camera_1024_4spp_warm": bench_camera_warm,
+    "camera_1024_4spp_cold": bench_camera_cold,
+    "lidar_100x100": bench_lidar,
+    "radar_10x10": bench_radar,
+    "scene_build_budget": bench_scene_build,
+    "ray_rate": bench_ray_rate,
+}
