@@ -217,8 +217,8 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
         Further JSON-able metadata (rig, lander, sun, terrain spec, descent).
     truth_meta : dict, optional
         Further true values stored under ``meta["truth"]`` (e.g. the true frame state).
-    catalogue : dict, optional
-        The terrain's hazard catalogue, written once per terrain.
+    catalogue : dict or bytes, optional
+        The terrain's hazard catalogue (or its JSON), written once per terrain.
     """
     layers = observation_layers(observation)
     t_layers, t_sources, t_meta = truth_layers(getattr(observation, "truth", {}) or {})
@@ -246,8 +246,10 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
         **extra_meta,
     }
     terrain_files = {}
-    if catalogue is not None:
-        terrain_files["catalogue.json"] = dumps_json(catalogue).encode("utf-8")
+    if isinstance(catalogue, bytes):
+        terrain_files["catalogue.json"] = catalogue
+    elif catalogue is not None:
+        terrain_files["catalogue.json"] = dumps_json(catalogue, indent=None).encode("utf-8")
     return SampleData(layers=layers, meta=meta, terrain_files=terrain_files,
                       summary=meta["summary"])
 
@@ -275,6 +277,7 @@ class MitsubaRenderer:
         self._terrain = None
         self._descent_key = None
         self._descent = None
+        self._catalogue_done: set[int] = set()
 
     def terrain(self, task: SampleTask):
         from landsafe.terrain import Terrain, TerrainSpec
@@ -313,7 +316,12 @@ class MitsubaRenderer:
         obs = render_frame(terrain, frame, self.rig, sun, seed=seq)
         grid = frame_grid(obs.meta, cells=self.recipe.grid.cells)
         labels = ground_truth(terrain, grid, self.lander)
-        catalogue = terrain.catalogue.to_dict() if hasattr(terrain, "catalogue") else None
+        # The catalogue (10^5 rocks: megabytes of JSON) goes with the first sample of a
+        # terrain this renderer makes; the writer keeps one copy per terrain.
+        catalogue = None
+        if hasattr(terrain, "catalogue") and task.terrain not in self._catalogue_done:
+            catalogue = terrain.catalogue.to_dict()
+            self._catalogue_done.add(task.terrain)
         extra = {
             "rig": self.rig.to_dict(),
             "lander": _plain_dict(self.lander),
