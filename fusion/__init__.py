@@ -22,10 +22,13 @@ _EXPORTS = {
     # reasoning engines (section 4)
     "FuzzyEngine": "landsafe.fusion.fuzzy",
     "BayesEngine": "landsafe.fusion.bayes",
+    "TieredBayes": "landsafe.fusion.bayes",
+    "load_bayes": "landsafe.fusion.bayes",
     "EvidentialEngine": "landsafe.fusion.evidential",
     "dempster_combine": "landsafe.fusion.evidential",
     # decision fusion (section 5)
     "decision_fusion": "landsafe.fusion.decision",
+    "LearnedFusion": "landsafe.fusion.decision",
 }
 
 __all__ = sorted(_EXPORTS)
