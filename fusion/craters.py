@@ -113,7 +113,7 @@ def background_ratio(image: np.ndarray, *, block: int = 32) -> np.ndarray:
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN tiles: filled below
             tiles = np.nanmedian(samples, axis=2)
     else:
-        tiles = np.median(samples, axis=2)
+        tiles = np.sort(samples, axis=2)[..., samples.shape[2] // 2]  # (upper) median, fast
     good = np.isfinite(tiles) & (tiles > 0)
     if not good.any():
         return np.full_like(img, np.nan)
@@ -122,8 +122,8 @@ def background_ratio(image: np.ndarray, *, block: int = 32) -> np.ndarray:
         tiles = tiles[iy, ix]
     t = tiles.astype(np.float32)
     # separable bilinear upsampling, tile centres at (k + 0.5) * block
-    a = _interp_axis(t, h, block, axis=0)  # (h, tx)
-    bg = _interp_axis(a, w, block, axis=1)  # (h, w)
+    a = _interp_axis(t, w, block, axis=1)  # (ty, w): small
+    bg = _interp_axis(a, h, block, axis=0)  # (h, w): row gathers are contiguous copies
     return img / bg
 
 

@@ -55,13 +55,13 @@ from scipy import ndimage
 from landsafe.fusion.craters import crater_map, detect_craters
 from landsafe.fusion.lmeds import lmeds_planes
 from landsafe.fusion.registration import (
+    CellBinner,
+    CellSampler,
     RangePoints,
-    bin_points,
     cell_centres_3d,
     ground_reference,
     register_camera,
     register_range,
-    sample_at_cells,
     sensor_geometry,
 )
 from landsafe.fusion.rocks import detect_rocks, rock_map
@@ -97,6 +97,8 @@ AUX_LAYERS = {
     "lidar_intensity": "mean lidar return intensity of the cell (relative)",
     "incidence_angle": "angle between the sensor ray and the fitted plane normal, rad "
                        "(lidar planes where the lidar sees the cell, else radar)",
+    "radar_incidence": "radar beam vs radar-slope plane normal, rad",
+    "lidar_incidence": "lidar ray vs LMedS plane normal, rad",
     "range_radar": "radar range at the cell, m",
     "range_lidar": "mean lidar range of the cell, m",
     "range_camera": "mean camera range (registration surface) of the cell, m",
@@ -247,7 +249,7 @@ def _lidar_layers(lidar: RangePoints, plane, window, n_subsets, seed):
     return slope, rough, _incidence(gx, gy, lidar.directions)
 
 
-def _choose_stride(shape, px_per_cell: float, target: float = 4.0) -> int:
+def _choose_stride(shape, px_per_cell: float, target: float = 3.0) -> int:
     """Largest power-of-two block side dividing the image with >= ``target`` blocks per cell."""
     s = 1
     while (shape[0] % (2 * s) == 0 and shape[1] % (2 * s) == 0
@@ -398,32 +400,32 @@ def extract_features(
 
     if radar is not None:  # f1, f2 (Eqs. 1-2), sampled at the cells between beams
         height, slope, inc = _radar_layers(radar, plane)
-        g = radar.geometry
-        out["height"] = sample_at_cells(height, g, centres)
-        out["radar_slope"] = sample_at_cells(slope, g, centres)
-        aux["range_radar"] = sample_at_cells(radar.range, g, centres)
-        aux["incidence_angle"] = sample_at_cells(inc, g, centres)
+        at_cells = CellSampler(radar.geometry, centres)
+        out["height"] = at_cells(height)
+        out["radar_slope"] = at_cells(slope)
+        aux["range_radar"] = at_cells(radar.range)
+        aux["radar_incidence"] = at_cells(inc)
+        aux["incidence_angle"] = aux["radar_incidence"].copy()
         observed_by["radar"] = np.isfinite(out["height"])
 
     if lidar is not None:  # f6, f7 (Eqs. 6-7) and the lidar's certainty layers
         slope, rough, inc = _lidar_layers(lidar, plane, lidar_window, n_subsets, seed)
-        g, pts = lidar.geometry, lidar.points
-        count = bin_points(grid, pts, how="count")
+        binner = CellBinner(grid, lidar.points)
+        at_cells = CellSampler(lidar.geometry, centres)
+        count = binner.count()
         inten = _array(observation, "lidar_intensity")
         inten = (np.where(lidar.valid, inten, np.nan) if inten is not None
-                 else np.full(g.shape, np.nan))
+                 else np.full(lidar.geometry.shape, np.nan))
 
         def both(values, how):  # forward where the cell holds points, else inverse
-            fwd = bin_points(grid, pts, values, how)
-            inv = sample_at_cells(values, g, centres)
-            return np.where(count > 0, fwd, inv)
+            return np.where(count > 0, getattr(binner, how)(values), at_cells(values))
 
         out["lidar_slope"] = both(slope, "mean")
         out["lidar_roughness"] = both(rough, "max")
         aux["lidar_intensity"] = both(inten, "mean")
         aux["range_lidar"] = both(lidar.range, "mean")
-        inc_l = both(inc, "mean")
-        seen = np.isfinite(both(lidar.range, "mean"))
+        inc_l = aux["lidar_incidence"] = both(inc, "mean")
+        seen = np.isfinite(aux["range_lidar"])
         aux["incidence_angle"] = np.where(np.isfinite(inc_l), inc_l, aux["incidence_angle"])
         aux["count_lidar"] = count
         observed_by["lidar"] = seen
@@ -447,31 +449,30 @@ def extract_features(
         finite_blocks = (np.ones((img.shape[0] // s, img.shape[1] // s), bool) if all_finite
                          else _blocks(finite_px, s, "any"))
         bpts = np.where(finite_blocks[..., None], bpts, np.nan)
-        count_b = bin_points(grid, bpts, how="count")
+        cells = CellBinner(grid, bpts)
+        count_b = cells.count()
         observed_by["camera"] = count_b > 0
         aux["count_camera"] = count_b * s * s
-        aux["range_camera"] = bin_points(grid, bpts, brange, "mean")
+        aux["range_camera"] = cells.mean(brange)
         with np.errstate(invalid="ignore", divide="ignore"):
             block_mean = (_blocks(img, s, "sum") / (s * s) if all_finite else
                           _blocks(np.nan_to_num(img), s, "sum") / _blocks(finite_px, s, "sum"))
-        aux["camera_intensity"] = bin_points(grid, bpts, block_mean, "mean")
+        aux["camera_intensity"] = cells.mean(block_mean)
         window_px = grid.cell / gsd  # Eq. 3 window: one cell
         info.update(camera_gsd_m=gsd, camera_stride=s, camera_window_px=float(window_px),
                     camera_source_lidar=float(np.mean(bsrc == 2)),
                     camera_source_radar=float(np.mean(bsrc == 1)),
                     camera_source_plane=float(np.mean(bsrc == 0)))
-        seen = observed_by["camera"]
         if "camera_roughness" in wanted:
             rough_b = _camera_roughness_blocks(img, s, window_px, finite_px)
-            out["camera_roughness"] = bin_points(grid, bpts, rough_b, "mean")
+            out["camera_roughness"] = cells.mean(rough_b)
         az, el = _sun_in_image(meta, plane)
         info.update(sun_azimuth_image_deg=az, sun_elevation_local_deg=el)
         if el > 0.5:
             if "craters" in wanted:
                 craters = detect_craters(img, az, el, gsd)
                 m = _blocks(crater_map(craters, img.shape), s, "any")
-                cm = bin_points(grid, bpts, m.astype(float), "max")
-                out["craters"] = np.where(seen, np.nan_to_num(cm), np.nan)  # Eq. 4
+                out["craters"] = cells.any(m)  # Eq. 4
                 info["n_craters"] = len(craters)
                 craters_found = craters
             else:
@@ -479,15 +480,13 @@ def extract_features(
             if "rocks" in wanted:
                 rocks = detect_rocks(img, az, el, gsd)
                 m = _blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m), s, "any")
-                rm = bin_points(grid, bpts, m.astype(float), "max")
-                out["rocks"] = np.where(seen, np.nan_to_num(rm), np.nan)  # Eq. 5
+                out["rocks"] = cells.any(m)  # Eq. 5
                 rh = np.zeros(m.shape)
                 for r in rocks:
                     br = int(np.clip(r.row // s, 0, m.shape[0] - 1))
                     bc = int(np.clip(r.col // s, 0, m.shape[1] - 1))
                     rh[br, bc] = max(rh[br, bc], r.height)
-                hmax = bin_points(grid, bpts, rh, "max")
-                aux["rock_height"] = np.where(seen, np.nan_to_num(hmax), np.nan)
+                aux["rock_height"] = cells.max(rh)
                 info["n_rocks"] = len(rocks)
                 rocks_found = rocks
             else:

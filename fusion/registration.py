@@ -52,6 +52,8 @@ __all__ = [
     "camera_ranges",
     "register_camera",
     "bin_points",
+    "CellBinner",
+    "CellSampler",
     "sample_at_cells",
     "cell_centres_3d",
 ]
@@ -181,29 +183,41 @@ def interp_image(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndar
     outermost pixel centres and the edge the edge values extend.  Invalid
     neighbours are left out and the weights of the valid ones renormalised.
     """
-    h, w = img.shape
-    rows = np.asarray(rows, dtype=np.float64)
-    cols = np.asarray(cols, dtype=np.float64)
-    inside = (rows >= 0) & (rows <= h) & (cols >= 0) & (cols <= w)
-    fr = np.clip(np.nan_to_num(rows, nan=-1.0) - 0.5, 0.0, h - 1.0)
-    fc = np.clip(np.nan_to_num(cols, nan=-1.0) - 0.5, 0.0, w - 1.0)
-    r0 = np.minimum(fr.astype(np.int64), max(h - 2, 0))
-    c0 = np.minimum(fc.astype(np.int64), max(w - 2, 0))
-    r1 = np.minimum(r0 + 1, h - 1)
-    c1 = np.minimum(c0 + 1, w - 1)
-    tr, tc = fr - r0, fc - c0
-    acc = np.zeros(rows.shape)
-    wsum = np.zeros(rows.shape)
-    for rr, cc, wt in ((r0, c0, (1 - tr) * (1 - tc)), (r0, c1, (1 - tr) * tc),
-                       (r1, c0, tr * (1 - tc)), (r1, c1, tr * tc)):
-        v = img[rr, cc]
-        ok = np.isfinite(v) & (wt > 0)
-        acc += np.where(ok, v, 0.0) * wt
-        wsum += np.where(ok, wt, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = acc / wsum
-    out[~inside | (wsum < 1e-9)] = np.nan
-    return out
+    return _Bilinear(img.shape, rows, cols)(img)
+
+
+class _Bilinear:
+    """Precomputed bilinear taps at fixed coordinates (reused for several images)."""
+
+    def __init__(self, shape, rows, cols):
+        h, w = shape
+        rows = np.asarray(rows, dtype=np.float64)
+        cols = np.asarray(cols, dtype=np.float64)
+        self.inside = (rows >= 0) & (rows <= h) & (cols >= 0) & (cols <= w)
+        fr = np.clip(np.nan_to_num(rows, nan=-1.0) - 0.5, 0.0, h - 1.0)
+        fc = np.clip(np.nan_to_num(cols, nan=-1.0) - 0.5, 0.0, w - 1.0)
+        r0 = np.minimum(fr.astype(np.int64), max(h - 2, 0))
+        c0 = np.minimum(fc.astype(np.int64), max(w - 2, 0))
+        r1 = np.minimum(r0 + 1, h - 1)
+        c1 = np.minimum(c0 + 1, w - 1)
+        tr, tc = fr - r0, fc - c0
+        self.taps = [(r0 * w + c0, (1 - tr) * (1 - tc)), (r0 * w + c1, (1 - tr) * tc),
+                     (r1 * w + c0, tr * (1 - tc)), (r1 * w + c1, tr * tc)]
+        self.shape = rows.shape
+
+    def __call__(self, img: np.ndarray) -> np.ndarray:
+        flat = np.asarray(img, dtype=np.float64).ravel()
+        acc = np.zeros(self.shape)
+        wsum = np.zeros(self.shape)
+        for idx, wt in self.taps:
+            v = flat[idx]
+            ok = np.isfinite(v) & (wt > 0)
+            acc += np.where(ok, v, 0.0) * wt
+            wsum += np.where(ok, wt, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = acc / wsum
+        out[~self.inside | (wsum < 1e-9)] = np.nan
+        return out
 
 
 def ray_coordinates(directions_world: np.ndarray, geometry: SensorGeometry):
@@ -285,15 +299,62 @@ def register_camera(meta: dict, lidar: RangePoints | None, radar: RangePoints | 
     return geo.origin + rng[..., None] * dirs, rng, src
 
 
-def _cell_index(grid, x, y):
-    """Flat cell index of points (−1 outside the grid or non-finite)."""
-    with np.errstate(invalid="ignore"):
-        fi = np.floor((x - grid.x0) / grid.cell)
-        fj = np.floor((y - grid.y0) / grid.cell)
-    ok = np.isfinite(fi) & np.isfinite(fj) & (fi >= 0) & (fi < grid.nx) & (fj >= 0) & (fj < grid.ny)
-    idx = np.full(np.shape(x), -1, dtype=np.int64)
-    idx[ok] = fj[ok].astype(np.int64) * grid.nx + fi[ok].astype(np.int64)
-    return idx
+class CellBinner:
+    """Cell membership of a fixed set of terrain points, for binning many layers.
+
+    Parameters
+    ----------
+    grid : SafetyGrid
+    points : ndarray (..., 3), world XYZ (non-finite points belong to no cell)
+    """
+
+    def __init__(self, grid, points):
+        pts = np.asarray(points)
+        x, y = pts[..., 0].ravel(), pts[..., 1].ravel()
+        with np.errstate(invalid="ignore"):
+            fi = np.floor((x - grid.x0) / grid.cell)
+            fj = np.floor((y - grid.y0) / grid.cell)
+        ok = (fi >= 0) & (fi < grid.nx) & (fj >= 0) & (fj < grid.ny)  # False for NaN
+        self.grid = grid
+        self.ok = ok
+        self.idx = (fj[ok] * grid.nx + fi[ok]).astype(np.int64)
+        self.n = grid.nx * grid.ny
+        self._count = np.bincount(self.idx, minlength=self.n)
+
+    def count(self) -> np.ndarray:
+        """Points per cell, (ny, nx) float."""
+        return self._count.reshape(self.grid.shape).astype(np.float64)
+
+    def _values(self, values):
+        v = np.asarray(values, dtype=np.float64).ravel()[self.ok]
+        fin = np.isfinite(v)
+        return (v, self.idx) if fin.all() else (v[fin], self.idx[fin])
+
+    def mean(self, values) -> np.ndarray:
+        """Mean of the finite values per cell (NaN where none)."""
+        v, idx = self._values(values)
+        s = np.bincount(idx, weights=v, minlength=self.n)
+        c = np.bincount(idx, minlength=self.n)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = s / c
+        out[c == 0] = np.nan
+        return out.reshape(self.grid.shape)
+
+    def max(self, values) -> np.ndarray:
+        """Max of the finite values per cell (NaN where none)."""
+        v, idx = self._values(values)
+        out = np.full(self.n, -np.inf)
+        np.maximum.at(out, idx, v)
+        out[~np.isfinite(out)] = np.nan
+        return out.reshape(self.grid.shape)
+
+    def any(self, mask) -> np.ndarray:
+        """1 where any point of the cell has ``mask`` set, 0 where none does, NaN: no point."""
+        m = np.asarray(mask, dtype=bool).ravel()[self.ok]
+        hits = np.bincount(self.idx[m], minlength=self.n)
+        out = (hits > 0).astype(np.float64)
+        out[self._count == 0] = np.nan
+        return out.reshape(self.grid.shape)
 
 
 def bin_points(grid, points: np.ndarray, values=None, how: str = "mean") -> np.ndarray:
@@ -308,27 +369,10 @@ def bin_points(grid, points: np.ndarray, values=None, how: str = "mean") -> np.n
     -------
     ndarray (ny, nx): NaN where a cell got no sample (``count`` gives 0).
     """
-    pts = np.asarray(points)
-    idx = _cell_index(grid, pts[..., 0], pts[..., 1]).ravel()
-    n = grid.nx * grid.ny
-    if how == "count":
-        ok = idx >= 0
-        return np.bincount(idx[ok], minlength=n).reshape(grid.shape).astype(np.float64)
-    v = np.asarray(values, dtype=np.float64).ravel()
-    ok = (idx >= 0) & np.isfinite(v)
-    if how == "mean":
-        s = np.bincount(idx[ok], weights=v[ok], minlength=n)
-        c = np.bincount(idx[ok], minlength=n)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = s / c
-        out[c == 0] = np.nan
-    elif how == "max":
-        out = np.full(n, -np.inf)
-        np.maximum.at(out, idx[ok], v[ok])
-        out[~np.isfinite(out)] = np.nan
-    else:
+    if how not in ("mean", "max", "count"):
         raise ConfigError(f"bin how = {how!r}: expected one of 'mean', 'max', 'count'")
-    return out.reshape(grid.shape)
+    b = CellBinner(grid, points)
+    return b.count() if how == "count" else getattr(b, how)(values)
 
 
 def cell_centres_3d(grid, plane: np.ndarray, lidar: RangePoints | None = None) -> np.ndarray:
@@ -348,21 +392,39 @@ def cell_centres_3d(grid, plane: np.ndarray, lidar: RangePoints | None = None) -
     return pts
 
 
+class CellSampler:
+    """Inverse mapping of cells into a sensor image (projection computed once).
+
+    Each cell centre (``centres`` (ny, nx, 3), at the surface height) is
+    projected into the sensor image with the navigation pose; a sensor-image
+    feature map is then read there, NaN-aware bilinear (``mode="linear"``) or
+    from the pixel whose ray passes through the centre (``"nearest"``).  NaN
+    outside the sensor image.
+    """
+
+    def __init__(self, geometry: SensorGeometry, centres: np.ndarray, *, mode: str = "linear"):
+        if mode not in ("linear", "nearest"):
+            raise ConfigError(f"sample mode = {mode!r}: expected 'linear' or 'nearest'")
+        r, c, depth = project_points(geometry.pose, centres, geometry.shape, geometry.fov_deg)
+        r = np.where(depth > 0, r, np.nan)
+        self.mode = mode
+        if mode == "linear":
+            self._bilinear = _Bilinear(geometry.shape, r, c)
+        else:
+            h, w = geometry.shape
+            self._ok = np.isfinite(r) & (r >= 0) & (r < h) & (c >= 0) & (c < w)
+            self._flat = (r[self._ok].astype(int) * w + c[self._ok].astype(int))
+            self._shape = r.shape
+
+    def __call__(self, values: np.ndarray) -> np.ndarray:
+        if self.mode == "linear":
+            return self._bilinear(values)
+        out = np.full(self._shape, np.nan)
+        out[self._ok] = np.asarray(values, dtype=np.float64).ravel()[self._flat]
+        return out
+
+
 def sample_at_cells(values: np.ndarray, geometry: SensorGeometry, centres: np.ndarray,
                     *, mode: str = "linear") -> np.ndarray:
-    """A sensor-image feature map sampled at the cells' centres (inverse mapping).
-
-    ``mode`` ``"linear"`` (NaN-aware bilinear) or ``"nearest"`` (the pixel whose
-    ray passes through the cell centre).  NaN outside the sensor image.
-    """
-    r, c, depth = project_points(geometry.pose, centres, geometry.shape, geometry.fov_deg)
-    r = np.where(depth > 0, r, np.nan)
-    if mode == "linear":
-        return interp_image(values, r, c)
-    if mode != "nearest":
-        raise ConfigError(f"sample mode = {mode!r}: expected 'linear' or 'nearest'")
-    h, w = geometry.shape
-    ok = np.isfinite(r) & (r >= 0) & (r < h) & (c >= 0) & (c < w)
-    out = np.full(r.shape, np.nan)
-    out[ok] = values[r[ok].astype(int), c[ok].astype(int)]
-    return out
+    """A sensor-image feature map sampled at the cells' centres (see :class:`CellSampler`)."""
+    return CellSampler(geometry, centres, mode=mode)(values)
