@@ -1,32 +1,36 @@
 """Onboard terrain features f1-f7 on a frame's safety grid (paper section 3, Table 3).
 
 :func:`extract_features` turns one frame's sensor outputs into named
-``(ny, nx)`` arrays on a :class:`~landsafe.terrain.SafetyGrid`:
+``(ny, nx)`` arrays on a :class:`~landsafe.terrain.SafetyGrid` (units; how
+each reaches the cells):
 
-============== ======= ===================================================== ==========
-name           sensor  definition (per cell)                                 unit
-============== ======= ===================================================== ==========
-height         radar   Eq. 1, ``mean(z) - z`` read as heights: ``z_i -       m
-                       mean(z)`` of the beam points (range along each ray
-                       projected on the vertical, so an off-nadir flat plane
-                       reads 0), interpolated between beams
-radar_slope    radar   Eq. 2, gradient magnitude of the beam heights over    rad
-                       the beams' true ground spacing (Jacobian of the beam
-                       ground positions), as ``arctan``; interpolated
-camera_roughness camera Eq. 3, intensity variance over a window ``W`` of     intensity²
-                       about one cell (``round(cell / gsd)`` px, block
-                       aligned), smoothed over 3×3 blocks, cell mean
-craters        camera  Eq. 4, 1 where a detected crater ellipse covers part  0/1
-                       of the cell (tier 2)
-rocks          camera  Eq. 5, 1 where a rock taller than the lander limit    0/1
-                       was detected in the cell (tier 3)
-lidar_slope    lidar   Eq. 6, ``arctan`` of the LMedS plane gradient around  rad
-                       every lidar point, cell mean (sparse lidar:
-                       interpolated)
-lidar_roughness lidar  Eq. 7, ``|z - plane|`` of the lidar points (largest   m
-                       over the windows holding the point), cell max (sparse
-                       lidar: interpolated)
-============== ======= ===================================================== ==========
+``height`` (f1, radar, m)
+    Eq. 1, ``mean(r) - r`` read along the vertical: ``z_i - mean(z)`` of the
+    beams' terrain points (range along each ray, projected on the vertical,
+    so that a flat plane seen off nadir reads 0).  Interpolated between beams
+    at every cell centre.
+``radar_slope`` (f2, radar, rad)
+    Eq. 2, gradient magnitude of the beam heights per beam step, converted to
+    a slope angle with the beams' ground spacing (the Jacobian of the beam
+    ground positions); ``arctan``.  Interpolated between beams.
+``camera_roughness`` (f3, camera, intensity²)
+    Eq. 3, intensity variance over a window ``W`` of one cell
+    (``round(cell / gsd)`` px, block aligned), smoothed over 3×3 blocks; the
+    mean over the cell's camera pixels.
+``craters`` (f4, camera, 0/1; tier 2)
+    Eq. 4, 1 where a detected crater ellipse covers any camera pixel of the
+    cell, else 0.
+``rocks`` (f5, camera, 0/1; tier 3)
+    Eq. 5, 1 where a detected rock taller than the lander limit covers any
+    camera pixel of the cell, else 0.
+``lidar_slope`` (f6, lidar, rad)
+    Eq. 6, ``arctan`` of the gradient of the LMedS plane around every lidar
+    point; the mean over the cell's lidar points, interpolated between points
+    where the lidar is sparser than the cells.
+``lidar_roughness`` (f7, lidar, m)
+    Eq. 7, ``|z - plane|`` of every lidar point (largest over the windows that
+    hold it, see :func:`~landsafe.fusion.lmeds.lmeds_plane_fit`); the max over
+    the cell's points, interpolated where the lidar is sparse.
 
 NaN means missing: the sensor is inactive in the frame, failed (no valid
 return), or did not see the cell.  Unobserved cells are never zero (a zero
@@ -322,6 +326,74 @@ def _sun_in_image(meta, plane):
     return az, el
 
 
+def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, observed_by, info,
+                   *, stride, rock_height_limit_m):
+    """f3, f4, f5 and the camera's aux layers, written into ``out`` / ``aux``.
+
+    Camera pixels are registered in ``s × s`` blocks (the block centre's ray),
+    about 3 blocks per cell side; image-space maps are reduced per block (sum,
+    any) and binned into the cells.  Returns ``(craters, rocks)`` detections.
+    """
+    geo = sensor_geometry(meta, "camera")
+    if camera.shape != geo.shape:
+        raise ConfigError(f"camera: shape {camera.shape}, meta says {list(geo.shape)}")
+    if lidar is not None:
+        ref_range = float(np.nanmedian(lidar.range))
+    elif radar is not None:
+        ref_range = float(np.nanmedian(radar.range))
+    else:
+        ref_range = float(meta["altitude"])
+    px_per_cell = grid.cell / (ref_range * geo.pitch_rad)
+    s = int(stride) if stride else _choose_stride(geo.shape, px_per_cell)
+    if s < 1 or geo.shape[0] % s or geo.shape[1] % s:
+        raise ConfigError(f"camera_stride = {s}: must divide the camera shape {geo.shape}")
+    bpts, brange, bsrc = register_camera(meta, lidar, radar, stride=s, plane=plane)
+    gsd = float(np.nanmedian(brange)) * geo.pitch_rad
+    img = camera.astype(np.float32)
+    finite_px = np.isfinite(img)
+    all_finite = bool(finite_px.all())
+    if not all_finite:  # blocks without a valid pixel register nowhere
+        bpts = np.where(_blocks(finite_px, s, "any")[..., None], bpts, np.nan)
+    cells = CellBinner(grid, bpts)
+    count_b = cells.count()
+    observed_by["camera"] = count_b > 0
+    aux["count_camera"] = count_b * s * s
+    aux["range_camera"] = cells.mean(brange)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        block_mean = (_blocks(img, s, "sum") / (s * s) if all_finite else
+                      _blocks(np.nan_to_num(img), s, "sum") / _blocks(finite_px, s, "sum"))
+    aux["camera_intensity"] = cells.mean(block_mean)
+    window_px = grid.cell / gsd  # Eq. 3 window: one cell
+    info.update(camera_gsd_m=gsd, camera_stride=s, camera_window_px=float(window_px),
+                camera_source_lidar=float(np.mean(bsrc == 2)),
+                camera_source_radar=float(np.mean(bsrc == 1)),
+                camera_source_plane=float(np.mean(bsrc == 0)))
+    if "camera_roughness" in wanted:
+        out["camera_roughness"] = cells.mean(
+            _camera_roughness_blocks(img, s, window_px, finite_px))
+    az, el = _sun_in_image(meta, plane)
+    info.update(sun_azimuth_image_deg=az, sun_elevation_local_deg=el)
+    if not 0.5 < el < 89.5:  # no usable shadows: f4 / f5 stay missing (NaN)
+        return [], []
+    craters, rocks = [], []
+    if "craters" in wanted:
+        craters = detect_craters(img, az, el, gsd)
+        out["craters"] = cells.any(_blocks(crater_map(craters, img.shape), s, "any"))  # Eq. 4
+        info["n_craters"] = len(craters)
+    if "rocks" in wanted:
+        rocks = detect_rocks(img, az, el, gsd)
+        m = _blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m), s, "any")
+        out["rocks"] = cells.any(m)  # Eq. 5
+        rh = np.zeros(m.shape)
+        for r in rocks:
+            br = int(np.clip(r.row // s, 0, m.shape[0] - 1))
+            bc = int(np.clip(r.col // s, 0, m.shape[1] - 1))
+            rh[br, bc] = max(rh[br, bc], r.height)
+        aux["rock_height"] = cells.max(rh)
+        info["n_rocks"] = len(rocks)
+    return craters, rocks
+
+
 def extract_features(
     observation,
     frame_meta: dict,
@@ -355,7 +427,7 @@ def extract_features(
     n_subsets, seed :
         LMedS random subsets (see :func:`~landsafe.fusion.lmeds.lmeds_plane_fit`).
     camera_stride : int, optional
-        Camera block side for registration (default: about 4 blocks per cell).
+        Camera block side for registration (default: about 3 blocks per cell side).
 
     Returns
     -------
@@ -431,70 +503,11 @@ def extract_features(
         observed_by["lidar"] = seen
 
     camera = _array(observation, "camera") if "camera" in active else None
+    craters_found, rocks_found = [], []
     if camera is not None and camera.ndim == 2 and np.isfinite(camera).any():
-        geo = sensor_geometry(meta, "camera")
-        if camera.shape != geo.shape:
-            raise ConfigError(f"camera: shape {camera.shape}, meta says {list(geo.shape)}")
-        ref_range = float(np.nanmedian(lidar.range)) if lidar is not None else (
-            float(np.nanmedian(radar.range)) if radar is not None else float(meta["altitude"]))
-        px_per_cell = grid.cell / (ref_range * geo.pitch_rad)
-        s = int(camera_stride) if camera_stride else _choose_stride(geo.shape, px_per_cell)
-        if geo.shape[0] % s or geo.shape[1] % s:
-            raise ConfigError(f"camera_stride = {s}: must divide the camera shape {geo.shape}")
-        bpts, brange, bsrc = register_camera(meta, lidar, radar, stride=s, plane=plane)
-        gsd = float(np.nanmedian(brange)) * geo.pitch_rad
-        img = camera.astype(np.float32)
-        finite_px = np.isfinite(img)
-        all_finite = bool(finite_px.all())
-        finite_blocks = (np.ones((img.shape[0] // s, img.shape[1] // s), bool) if all_finite
-                         else _blocks(finite_px, s, "any"))
-        bpts = np.where(finite_blocks[..., None], bpts, np.nan)
-        cells = CellBinner(grid, bpts)
-        count_b = cells.count()
-        observed_by["camera"] = count_b > 0
-        aux["count_camera"] = count_b * s * s
-        aux["range_camera"] = cells.mean(brange)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            block_mean = (_blocks(img, s, "sum") / (s * s) if all_finite else
-                          _blocks(np.nan_to_num(img), s, "sum") / _blocks(finite_px, s, "sum"))
-        aux["camera_intensity"] = cells.mean(block_mean)
-        window_px = grid.cell / gsd  # Eq. 3 window: one cell
-        info.update(camera_gsd_m=gsd, camera_stride=s, camera_window_px=float(window_px),
-                    camera_source_lidar=float(np.mean(bsrc == 2)),
-                    camera_source_radar=float(np.mean(bsrc == 1)),
-                    camera_source_plane=float(np.mean(bsrc == 0)))
-        if "camera_roughness" in wanted:
-            rough_b = _camera_roughness_blocks(img, s, window_px, finite_px)
-            out["camera_roughness"] = cells.mean(rough_b)
-        az, el = _sun_in_image(meta, plane)
-        info.update(sun_azimuth_image_deg=az, sun_elevation_local_deg=el)
-        if el > 0.5:
-            if "craters" in wanted:
-                craters = detect_craters(img, az, el, gsd)
-                m = _blocks(crater_map(craters, img.shape), s, "any")
-                out["craters"] = cells.any(m)  # Eq. 4
-                info["n_craters"] = len(craters)
-                craters_found = craters
-            else:
-                craters_found = []
-            if "rocks" in wanted:
-                rocks = detect_rocks(img, az, el, gsd)
-                m = _blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m), s, "any")
-                out["rocks"] = cells.any(m)  # Eq. 5
-                rh = np.zeros(m.shape)
-                for r in rocks:
-                    br = int(np.clip(r.row // s, 0, m.shape[0] - 1))
-                    bc = int(np.clip(r.col // s, 0, m.shape[1] - 1))
-                    rh[br, bc] = max(rh[br, bc], r.height)
-                aux["rock_height"] = cells.max(rh)
-                info["n_rocks"] = len(rocks)
-                rocks_found = rocks
-            else:
-                rocks_found = []
-        else:  # sun below the local horizon: no shadow geometry to use
-            craters_found, rocks_found = [], []
-    else:
-        craters_found, rocks_found = [], []
+        craters_found, rocks_found = _camera_layers(
+            camera, meta, grid, lidar, radar, plane, wanted, out, aux, observed_by, info,
+            stride=camera_stride, rock_height_limit_m=rock_height_limit_m)
 
     for s_name, mask in observed_by.items():
         aux[f"observed_{s_name}"] = mask.astype(np.float64)

@@ -104,3 +104,19 @@ def test_tier2_crater_feature_marks_crater_cells():
     for c in terrain.catalogue.craters:
         far &= np.hypot(xc - c.x, yc - c.y) > c.diameter
     assert np.nanmean(f4[far]) < 0.02
+
+
+def test_tier3_rock_feature_marks_tall_rocks_only():
+    terrain, frame, obs = rendered("rocks")
+    grid = frame_grid(obs.meta, 32)
+    fs = extract_features(obs, obs.meta, grid, rock_height_limit_m=0.5)
+    f5 = fs["rocks"]
+    rocks = terrain.catalogue.rocks
+    j, i = grid.cell_of(np.array([r.x for r in rocks]), np.array([r.y for r in rocks]))
+    for r, jj, ii in zip(rocks, j, i, strict=True):
+        if r.height > 0.55:
+            assert f5[jj, ii] == 1, r
+        elif r.height < 0.4:
+            assert f5[jj, ii] == 0, r
+    assert np.nanmax(fs.aux["rock_height"]) == pytest.approx(max(r.height for r in rocks),
+                                                             rel=0.15)
