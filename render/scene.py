@@ -420,8 +420,15 @@ class FrameScene:
         self._scene = None
 
     def mitsuba_scene(self, extra: dict | None = None):
-        """A ``mi.Scene`` of the terrain plus ``extra`` plugins (e.g. a sun)."""
-        d = {"type": "scene", "embree_use_robust_intersections": True, "terrain": self.mi_mesh}
+        """A ``mi.Scene`` of the terrain plus ``extra`` plugins (e.g. a sun).
+
+        Two tiny sentinel triangles at ``(-L, -L, -L)`` and ``(L, L, L)`` (local
+        frame, ``L = SCENE_BOUND``) fix the scene's bounding sphere: the
+        directional sun bakes it into the kernel as a constant, so without
+        them every new mesh extent recompiles the camera kernel.
+        """
+        d = {"type": "scene", "embree_use_robust_intersections": True, "terrain": self.mi_mesh,
+             "bounds": _sentinel_mesh(self.mi)}
         if extra:
             d.update(extra)
         return self.mi.load_dict(d)
@@ -475,7 +482,7 @@ class FrameScene:
             dr.eval(pi.t, pi.prim_index)  # one kernel for both outputs
             t32 = np.array(pi.t, dtype=np.float64)
             prim_s = np.array(pi.prim_index, dtype=np.int64)
-            hit_s = np.isfinite(t32) & (t32 < 1e30)
+            hit_s = np.isfinite(t32) & (t32 < 0.5 * SCENE_BOUND)
             prim = np.full(n, -1, dtype=np.int64)
             prim[order] = np.where(hit_s, prim_s, -1)
             return self._refine(origins, directions, prim)
@@ -483,7 +490,7 @@ class FrameScene:
         dr.eval(si.t, si.p, si.n, si.prim_index)
         t = np.full(n, np.nan)
         ts = np.array(si.t, dtype=np.float64)
-        hit_s = np.isfinite(ts) & (ts < 1e30)
+        hit_s = np.isfinite(ts) & (ts < 0.5 * SCENE_BOUND)
         t[order] = np.where(hit_s, ts, np.nan)
         pts = np.full((n, 3), np.nan)
         pts[order] = np.where(hit_s[:, None], np.array(si.p, dtype=np.float64).T + self.offset,
@@ -528,6 +535,24 @@ class FrameScene:
         if hits.albedo is not None:
             return hits.albedo
         return np.where(hits.valid, self.default_albedo, np.nan)
+
+
+#: Half-size of the fixed scene bounding box (local frame), m. Hits farther than
+#: ``SCENE_BOUND / 2`` are sentinel hits and count as misses.
+SCENE_BOUND = 1.0e5
+
+
+def _sentinel_mesh(mi):
+    lo, e = SCENE_BOUND, 1e-3
+    v = np.array([[-lo, -lo, -lo], [-lo + e, -lo, -lo], [-lo, -lo + e, -lo],
+                  [lo, lo, lo], [lo - e, lo, lo], [lo, lo - e, lo]], dtype=np.float32)
+    f = np.array([[0, 1, 2], [3, 4, 5]], dtype=np.uint32)
+    m = mi.Mesh("bounds", vertex_count=6, face_count=2)
+    params = mi.traverse(m)
+    params["vertex_positions"] = mi.Float(_aligned_copy(v.ravel()))
+    params["faces"] = mi.UInt32(_aligned_copy(f.ravel(), np.uint32))
+    params.update()
+    return m
 
 
 def _aligned_copy(a, dtype=np.float32):

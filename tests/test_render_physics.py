@@ -250,3 +250,27 @@ def test_camera_renders_on_true_pose_and_meta_carries_nav_pose(seeded_renders):
     err_true = np.abs(obs - on_true).mean()
     err_nav = np.abs(obs - on_nav).mean()
     assert err_true < 0.2 * err_nav
+
+
+def test_new_frames_reuse_compiled_kernels(mi):
+    """Poses, sun, mesh extent and seeds are data, not kernel literals (no recompiles)."""
+    import drjit as dr
+
+    rig = SMALL.replace(camera={"shape": (32, 32)}, lidar={"shape": (20, 20)})
+    dr.kernel_history()  # clear
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        for i in range(3):
+            frame = make_frame(nadir_pose([3.0 * i, -i, 400.0 + 37 * i], yaw=0.1 * i,
+                                          tilt=(0.01 * i, 0.02)))
+            render_frame(Plane(0.01 * i, 0.02, i), frame, rig, Sun(30 + 7 * i, 40 * i),
+                         seed=i, vertex_budget=20_000 + 5000 * i)
+        hist = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    by_size = {}
+    for k in hist:
+        by_size.setdefault(k["size"], set()).add(k["hash"])
+    camera = by_size[32 * 32 * rig.camera.spp]
+    lidar = by_size[20 * 20]
+    assert len(camera) == 1 and len(lidar) == 1
