@@ -106,11 +106,16 @@ Rebuild (byte-identical for the same recipe and seed):
 - `manifest.jsonl`: one line per sample (split, terrain, descent, frame,
   tier, altitude, path, SHA-256 of the sample's `SHA256SUMS`, label stats)
 - `samples/<split>/<terrain>-d<descent>-f<frame>/`: `camera.exr`
-  (`camera.Y`, `camera.counts`, `camera.valid`), `lidar.exr` (`lidar.range`,
-  `lidar.intensity`, `lidar.valid`), `radar.exr` (`radar.range`,
-  `radar.valid`), `truth_<sensor>.exr` (true X, Y, Z per pixel and hazard
-  masks), `labels.exr` (cell labels `labels.safe` and hazard masks),
-  `meta.json` (onboard meta; ground truth only under `truth`), `SHA256SUMS`
+  (`camera.Y` radiance, `camera.counts` DN, `camera.valid`), `lidar.exr`
+  (`lidar.range`, `lidar.intensity`, `lidar.valid`), `radar.exr`
+  (`radar.range`, `radar.window_start`, `radar.valid`), `radar_waveform.exr`
+  (`radar.waveform`, one row per beam), `truth_<sensor>.exr` (true hit points
+  `points.X/Y/Z`, `true_range`, hazard masks `hazard.rock` / `hazard.crater`,
+  `valid`), `labels.exr` (cell labels `labels.safe`, `labels.slope`,
+  `labels.rock`, `labels.crater`, `labels.roughness` and the ground truth's
+  float layers), `meta.json` (onboard meta under `onboard`; ground truth only
+  under `truth`; seeds, rig, lander, grid, channel schema under `layers`),
+  `SHA256SUMS` (`sha256sum -c` format)
 - `terrains/<terrain>/catalogue.json`: the terrain's hazard catalogue
 - ranges in metres along the ray, NaN exactly where `*.valid` is 0
 

@@ -66,6 +66,18 @@ class StoredObservation:
                  "radar_waveform", "radar_window_start")
         return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
 
+    def truth_arrays(self) -> dict[str, np.ndarray]:
+        """Truth arrays by flat name (``hazards`` flattened to ``<sensor>_<kind>``)."""
+        out = {}
+        for k, v in self.truth.items():
+            if isinstance(v, np.ndarray):
+                out[k] = v
+            elif k == "hazards":
+                for sensor, masks in v.items():
+                    for kind, m in masks.items():
+                        out[f"{sensor}_{kind}"] = m
+        return out
+
 
 class CellLabels:
     """Cell-level ground truth of a sample's safety grid, ``(ny, nx)`` arrays.

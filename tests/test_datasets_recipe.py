@@ -107,3 +107,18 @@ def test_draws_are_in_range_and_per_terrain():
     assert all(0.02 <= a <= 0.2 for a in ab) and len(set(ab)) == len(ab)
     assert all(s["craters"]["count"] in (10, 11, 12) for s in specs.values())
     assert all(isinstance(s["ridge"]["enabled"], bool) for s in specs.values())
+
+
+def test_cli_rejects_a_bad_recipe_in_one_line_before_rendering(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[descent]\naltitudes_m = [15000.0, 100.0]\n')
+    out = tmp_path / "never"
+    res = subprocess.run([str(Path(sys.executable).parent / "landsafe"), "dataset", "build",
+                          str(bad), "--out", str(out)], capture_output=True, text=True)
+    assert res.returncode == 2
+    assert res.stderr.count("\n") == 1 and "descent.altitudes_m[0] = 15000.0" in res.stderr
+    assert not out.exists()
