@@ -88,6 +88,9 @@ class FrameResult:
         The evidential score from each sensor alone (NaN where it had no opinion);
         used to measure sensor agreement.
     timings : {stage: seconds}
+    extra : {name: (ny, nx) float}
+        Further layers of fault runs (``evidential_absent``: the evidential score
+        with the failed sensor left out of the frame's active sensors).
     """
 
     sample: str
@@ -99,6 +102,7 @@ class FrameResult:
     m_theta: np.ndarray | None = None
     sensor_scores: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
 
 
 def json_safe(obj):
@@ -225,42 +229,72 @@ def _empty_metrics() -> dict:
 
 
 def agreement_stats(frames: list[FrameResult], *, tiers: Iterable[int] = TIERS) -> dict:
-    """Evidential certainty where the sensors agree against where they disagree (per tier).
+    """Evidential certainty against sensor agreement, per tier (paper section 6, Fig. 5).
 
-    A cell has an *agreement* verdict when at least two sensors gave it an
-    opinion (a finite single-sensor evidential score away from 0.5 by more than
-    0.01): they agree when all those opinions fall on the same side of 0.5.
-    Certainty is ``|2 s_e - 1|`` of the combined evidential score; m(Θ) is
-    reported beside it when the frames carry it.
+    Uses the cells where at least two sensors gave a single-sensor evidential
+    score (``FrameResult.sensor_scores``). Two views:
+
+    * sides: the sensors *agree* when all their scores fall on the same side of
+      0.5 (each farther than 0.01 from it), *disagree* otherwise;
+      ``certainty_agree`` / ``certainty_disagree`` are the mean ``|2 s_e - 1|`` of
+      the combined evidential score there (``m_theta_*`` likewise when known);
+    * spread: ``spread = max - min`` of the single-sensor scores of a cell;
+      ``spearman_spread_certainty`` is the rank correlation of spread with
+      ``|2 s_e - 1|`` (negative when certainty falls as the sensors diverge), and
+      ``certainty_low_spread`` / ``certainty_high_spread`` the mean certainty in
+      the lowest and highest third of spread.
     """
+    from scipy.stats import spearmanr
+
     out = {}
     for tier in tiers:
         cert = {True: [], False: []}
         theta = {True: [], False: []}
+        spreads, certs, thetas = [], [], []
         for f in frames:
             if f.tier != tier or "evidential" not in f.scores or len(f.sensor_scores) < 2:
                 continue
             stack = np.stack([np.asarray(v, float) for v in f.sensor_scores.values()])
-            opinion = np.isfinite(stack) & (np.abs(stack - 0.5) > 0.01)
+            has = np.isfinite(stack)
+            opinion = has & (np.abs(stack - 0.5) > 0.01)
             n_op = opinion.sum(0)
-            side = np.where(opinion, stack > 0.5, False)
-            n_safe_side = side.sum(0)
-            ok = (n_op >= 2) & f.observed & np.isfinite(f.scores["evidential"])
+            n_safe_side = np.where(opinion, stack > 0.5, False).sum(0)
+            ev = np.asarray(f.scores["evidential"], float)
+            base = f.observed & np.isfinite(ev)
+            c = np.abs(2 * ev - 1)
+            ok = (n_op >= 2) & base
             agree = ok & ((n_safe_side == 0) | (n_safe_side == n_op))
-            disagree = ok & ~agree
-            c = np.abs(2 * f.scores["evidential"] - 1)
-            for flag, mask in ((True, agree), (False, disagree)):
+            for flag, mask in ((True, agree), (False, ok & ~agree)):
                 cert[flag].append(c[mask])
                 if f.m_theta is not None:
                     theta[flag].append(np.asarray(f.m_theta)[mask])
-        if not cert[True] and not cert[False]:
+            two = (has.sum(0) >= 2) & base
+            with np.errstate(invalid="ignore"):
+                spread = np.nanmax(np.where(has, stack, np.nan), axis=0) - np.nanmin(
+                    np.where(has, stack, np.nan), axis=0)
+            spreads.append(spread[two])
+            certs.append(c[two])
+            if f.m_theta is not None:
+                thetas.append(np.asarray(f.m_theta)[two])
+        if not spreads:
             continue
         cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
         mean = lambda v: float(np.mean(v)) if v.size else math.nan  # noqa: E731
         ca, cd, ta, td = cat(cert[True]), cat(cert[False]), cat(theta[True]), cat(theta[False])
-        out[str(tier)] = {"certainty_agree": mean(ca), "certainty_disagree": mean(cd),
-                          "m_theta_agree": mean(ta), "m_theta_disagree": mean(td),
-                          "n_agree": int(ca.size), "n_disagree": int(cd.size)}
+        sp, ce, th = cat(spreads), cat(certs), cat(thetas)
+        d = {"certainty_agree": mean(ca), "certainty_disagree": mean(cd),
+             "m_theta_agree": mean(ta), "m_theta_disagree": mean(td),
+             "n_agree": int(ca.size), "n_disagree": int(cd.size), "n_cells": int(sp.size)}
+        if sp.size >= 3 and np.ptp(sp) > 0 and np.ptp(ce) > 0:
+            lo, hi = np.quantile(sp, [1 / 3, 2 / 3])
+            d["spearman_spread_certainty"] = float(spearmanr(sp, ce).statistic)
+            d["certainty_low_spread"] = mean(ce[sp <= lo])
+            d["certainty_high_spread"] = mean(ce[sp >= hi])
+            if th.size == sp.size:
+                d["m_theta_low_spread"] = mean(th[sp <= lo])
+                d["m_theta_high_spread"] = mean(th[sp >= hi])
+            d["spread_terciles"] = [float(lo), float(hi)]
+        out[str(tier)] = d
     return out
 
 
@@ -283,46 +317,57 @@ def fault_summary(nominal: dict, faulty: dict) -> dict:
     return out
 
 
-def evidential_fault_summary(nominal: list[FrameResult], failed: list[FrameResult]) -> dict:
-    """How the engines react when one sensor fails, cell by cell, per tier.
+def evidential_fault_summary(nominal: list[FrameResult], faulty: list[FrameResult]) -> dict:
+    """How the engines react when one sensor fails or degrades, cell by cell, per tier.
 
-    Both lists hold the same frames in the same order. For the evidential engine:
-    the mean score shift, the mean m(Θ) change and the share of the cells it
-    scored safe (>= 0.5) that it now scores unsafe; for the other engines, their
-    mean score shift.
+    Both lists hold the same frames in the same order. Per tier: the evidential
+    engine's mean score shift, mean m(Θ) change and the share of the cells it
+    scored safe (>= 0.5) that it now scores unsafe; where the fault run carries
+    ``extra["evidential_absent"]``, the largest difference between the faulty
+    score and the score with the sensor left out (0 = the failure is treated
+    exactly as "no information"); the same shift and flip share for fuzzy and Bayes.
     """
-    by_tier: dict = defaultdict(lambda: {"ds": [], "dth": [], "flip": [], "n_safe": 0,
-                                         "other": defaultdict(list)})
-    for a, b in zip(nominal, failed, strict=True):
+    engines = ("evidential", "fuzzy", "bayes")
+    by_tier: dict = defaultdict(lambda: {"ds": defaultdict(list), "flip": defaultdict(list),
+                                         "n_safe": defaultdict(int), "dth": [], "absent": []})
+    for a, b in zip(nominal, faulty, strict=True):
         if a.sample != b.sample:
             raise ValueError(f"frames out of order: {a.sample} vs {b.sample}")
         if "evidential" not in a.scores:
             continue
         acc = by_tier[str(a.tier)]
-        keep = a.observed & np.isfinite(a.scores["evidential"]) & np.isfinite(
-            b.scores["evidential"])
-        sa, sb = a.scores["evidential"][keep], b.scores["evidential"][keep]
-        acc["ds"].append(sb - sa)
-        if a.m_theta is not None and b.m_theta is not None:
-            acc["dth"].append(np.asarray(b.m_theta)[keep] - np.asarray(a.m_theta)[keep])
-        acc["flip"].append((sa >= 0.5) & (sb < 0.5))
-        acc["n_safe"] += int((sa >= 0.5).sum())
-        for e in ("fuzzy", "bayes"):
-            if e in a.scores and e in b.scores:
-                k = a.observed & np.isfinite(a.scores[e]) & np.isfinite(b.scores[e])
-                acc["other"][e].append(b.scores[e][k] - a.scores[e][k])
+        for e in engines:
+            if e not in a.scores or e not in b.scores:
+                continue
+            keep = a.observed & np.isfinite(a.scores[e]) & np.isfinite(b.scores[e])
+            sa, sb = a.scores[e][keep], b.scores[e][keep]
+            acc["ds"][e].append(sb - sa)
+            acc["flip"][e].append((sa >= 0.5) & (sb < 0.5))
+            acc["n_safe"][e] += int((sa >= 0.5).sum())
+            if e == "evidential":
+                if a.m_theta is not None and b.m_theta is not None:
+                    acc["dth"].append(np.asarray(b.m_theta)[keep] - np.asarray(a.m_theta)[keep])
+                absent = b.extra.get("evidential_absent")
+                if absent is not None:
+                    k2 = a.observed & np.isfinite(b.scores[e]) & np.isfinite(absent)
+                    acc["absent"].append(np.abs(b.scores[e][k2] - np.asarray(absent)[k2]))
     out = {}
+    cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
+    mean = lambda v: float(np.mean(v)) if v.size else math.nan  # noqa: E731
     for tier, acc in by_tier.items():
-        cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
-        mean = lambda v: float(np.mean(v)) if v.size else math.nan  # noqa: E731
-        flips = cat(acc["flip"])
+        flip = {e: (float(cat(acc["flip"][e]).sum() / acc["n_safe"][e]) if acc["n_safe"][e]
+                    else math.nan) for e in acc["flip"]}
+        absent = cat(acc["absent"])
         out[tier] = {
-            "mean_score_shift": mean(cat(acc["ds"])),
+            "mean_score_shift": mean(cat(acc["ds"]["evidential"])),
             "m_theta_change": mean(cat(acc["dth"])),
-            "frac_safe_to_unsafe": float(flips.sum() / acc["n_safe"]) if acc["n_safe"]
-            else math.nan,
-            "n_cells": int(flips.size),
-            "other_engines_score_shift": {e: mean(cat(v)) for e, v in acc["other"].items()},
+            "frac_safe_to_unsafe": flip.get("evidential", math.nan),
+            "max_abs_diff_vs_sensor_absent": float(absent.max()) if absent.size else math.nan,
+            "n_cells": int(cat(acc["ds"]["evidential"]).size),
+            "other_engines_score_shift": {e: mean(cat(acc["ds"][e])) for e in ("fuzzy", "bayes")
+                                          if e in acc["ds"]},
+            "other_engines_frac_safe_to_unsafe": {e: flip[e] for e in ("fuzzy", "bayes")
+                                                  if e in flip},
         }
     return out
 
@@ -459,7 +504,11 @@ def _extent(grid):
 
 
 def _truth_points(truth, sensor):
-    t = truth.get(sensor) if isinstance(truth, Mapping) else None
+    if not isinstance(truth, Mapping):
+        return None
+    if truth.get(f"{sensor}_points") is not None:
+        return np.asarray(truth[f"{sensor}_points"], dtype=float)
+    t = truth.get(sensor)
     if not isinstance(t, Mapping):
         return None
     for key in ("points", "xyz", "true_xyz"):
@@ -514,21 +563,43 @@ def registration_error(obs, meta: Mapping, truth: Mapping) -> dict:
     return out
 
 
-def _detector_quality(sample, obs, meta, grid, features) -> dict | None:
-    """Crater / rock detector scores of one frame via landsafe.fusion.detector_quality."""
-    try:
-        from landsafe.fusion import detector_quality
-    except (ImportError, AttributeError):
-        return None
-    try:
-        catalogue = sample.meta.get("catalogue")
-        if catalogue is None:
-            from landsafe.datasets.reader import open_dataset
+def _detector_quality(sample, detections: Mapping, meta: Mapping, catalogue,
+                      terrain) -> dict | None:
+    """Crater (tier 2) and rock (tier 3) detector scores of one frame against the catalogue.
 
-            catalogue = open_dataset(sample.root).catalogue(sample.terrain)
-        return detector_quality(obs, meta, catalogue, grid=grid, truth=sample.truth)
-    except Exception as exc:  # reported, not fatal: the detectors are scored elsewhere too
+    Uses :mod:`landsafe.fusion.detector_quality` with the frame's true pose
+    (``sample.truth["pose"]``) and, for craters, the true terrain height as ground.
+    """
+    from landsafe.fusion import detector_quality as dq
+
+    cam = (meta.get("sensors") or {}).get("camera") or {}
+    if catalogue is None or "camera" not in meta.get("active", ()) or "fov_deg" not in cam:
+        return None
+    pose = np.asarray(sample.truth["pose"], dtype=float)
+    shape = tuple(int(v) for v in cam["shape"])
+    out = {}
+    tier = int(meta["tier"])
+    try:
+        if tier == 2:
+            ground = terrain.height if terrain is not None else None
+            out["craters"] = dq.score_craters(detections.get("craters", []), catalogue.craters,
+                                              pose=pose, shape=shape, fov_deg=cam["fov_deg"],
+                                              ground=ground)
+        elif tier == 3:
+            out["rocks"] = dq.score_rocks(detections.get("rocks", []), catalogue.rocks,
+                                          pose=pose, shape=shape, fov_deg=cam["fov_deg"])
+    except Exception as exc:  # reported, not fatal
         return {"error": f"{type(exc).__name__}: {exc}"}
+    return out
+
+
+_COUNT_KEYS = ("n_true", "n_detected", "n_matched")
+
+
+def _nanmean(v) -> float:
+    v = np.asarray(v, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else math.nan
 
 
 def _merge_detector(acc: dict, q: Mapping | None, tier: int) -> None:
@@ -543,9 +614,13 @@ def _merge_detector(acc: dict, q: Mapping | None, tier: int) -> None:
         for k, v in vals.items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 d[k].append(float(v))
+            elif k in ("recall_by_bin", "n_by_bin", "bins"):
+                d[k].append(np.asarray(v, dtype=float))
 
 
 def _summarise_detector(acc: dict) -> dict:
+    """Counts summed over frames; recall = matched / true, precision = matched / detected
+    when the counts are there; other numbers are means over frames."""
     out = {}
     for det, by_tier in acc.items():
         if det == "errors":
@@ -553,8 +628,21 @@ def _summarise_detector(acc: dict) -> dict:
             continue
         out[det] = {}
         for tier, vals in by_tier.items():
-            out[det][tier] = {k: float(np.nanmean(v)) for k, v in vals.items()}
-            out[det][tier]["n_frames"] = max(len(v) for v in vals.values())
+            d = {k: float(np.nansum(v)) if k in _COUNT_KEYS else _nanmean(v)
+                 for k, v in vals.items() if k not in ("recall_by_bin", "n_by_bin", "bins")}
+            if d.get("n_true") and "n_matched" in d:
+                d["recall"] = d["n_matched"] / d["n_true"]
+            if d.get("n_detected") and "n_matched" in d:
+                d["precision"] = d["n_matched"] / d["n_detected"]
+            if vals.get("n_by_bin"):
+                n = np.sum(vals["n_by_bin"], axis=0)
+                hit = np.nansum(np.asarray(vals["recall_by_bin"]) * np.asarray(vals["n_by_bin"]),
+                                axis=0)
+                d["bins_m"] = np.asarray(vals["bins"][0]).tolist()
+                d["recall_by_bin"] = np.where(n > 0, hit / np.maximum(n, 1), np.nan).tolist()
+                d["n_by_bin"] = n.tolist()
+            d["n_frames"] = max(len(v) for v in vals.values())
+            out[det][tier] = d
     return out
 
 
@@ -594,6 +682,16 @@ def _terrain_of(sample):
         return None
 
 
+def _catalogue_of(ds, sample):
+    """The terrain's hazard catalogue (landsafe.terrain.Catalogue), or None."""
+    try:
+        from landsafe.terrain import Catalogue
+
+        return Catalogue.from_dict(ds.catalogue(sample.terrain))
+    except Exception:
+        return None
+
+
 def _heights(terrain, extent, n: int = 129) -> np.ndarray:
     x0, x1, y0, y1 = extent
     X, Y = np.meshgrid(np.linspace(x0, x1, n), np.linspace(y0, y1, n))
@@ -613,7 +711,7 @@ def _make_figures(out_dir: Path, frames, reps, samples, features, progress) -> t
 
     figdir = out_dir / "figures"
     figs, caps = {}, {}
-    n_steps = 3 + len(SINGLE_ENGINES) + 1 + 3
+    n_steps = len(reps) + 1 + len(SINGLE_ENGINES) + 1 + 3
     task = progress.add_task("figures", total=n_steps)
     views, terrain_img = {}, None
     terrains = {}
@@ -654,12 +752,16 @@ def _make_figures(out_dir: Path, frames, reps, samples, features, progress) -> t
         from landsafe.datasets.reader import open_dataset
 
         cat = open_dataset(bs.root).catalogue(bs.terrain)
-        for kind in ("craters", "rocks"):
-            for h in cat.get(kind, []):
-                if isinstance(h, Mapping):
-                    catalogue.append({"x": h["x"], "y": h["y"], "diameter": h["diameter"]})
-                else:  # stored as a row of numbers: x, y, diameter, ...
-                    catalogue.append({"x": h[0], "y": h[1], "diameter": h[2]})
+        lander = bs.meta.get("lander") or {}
+        # the hazards the lander cares about: deep craters, tall rocks
+        for h in cat.get("craters", []):
+            if h.get("depth", 1.0) > lander.get("min_crater_depth_m", 0.0):
+                catalogue.append({"x": h["x"], "y": h["y"], "diameter": h["diameter"],
+                                  "kind": "crater"})
+        for h in cat.get("rocks", []):
+            if h.get("height", 1.0) > lander.get("max_rock_height_m", 0.0):
+                catalogue.append({"x": h["x"], "y": h["y"], "diameter": h["diameter"],
+                                  "kind": "rock"})
     except Exception:
         catalogue = []
     figs["figure1_features"] = Fg.figure_features(
@@ -766,6 +868,8 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
     rng = np.random.default_rng(seed)
     fault_frames: dict = {}
     fault_info: dict = defaultdict(list)
+    terrains: dict = {}
+    catalogues: dict = {}
     with progress_bar(progress) as bar:
         task = bar.add_task(f"{split}: onboard pipeline", total=len(samples))
         for s in samples:
@@ -780,7 +884,9 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
             nominal.append(f)
             features_of[s.id] = out.features
             save_frame(out_dir / "frames" / f"{s.id}.npz", f)
-            _merge_detector(det_acc, _detector_quality(s, obs, meta, grid, out.features),
+            terrain = terrains.setdefault(s.meta.get("terrain"), _terrain_of(s))
+            cat = catalogues.setdefault(s.meta.get("terrain"), _catalogue_of(ds, s))
+            _merge_detector(det_acc, _detector_quality(s, out.detections, meta, cat, terrain),
                             f.tier)
             try:
                 for sensor, r in registration_error(obs, meta, s.truth).items():
@@ -804,7 +910,15 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
                             bad, info = perturb_observation(obs, sensor, mode, rng)
                             fault_info[key].append(info)
                             out = pipeline.run(bad, meta, grid, lander)
-                            frs.append(_frame_result(s, out, nom.margin))
+                            fr = _frame_result(s, out, nom.margin)
+                            if mode == "failed":
+                                ctx = pipeline.context(
+                                    {**meta, "active": [a for a in meta.get("active", SENSORS)
+                                                        if a != sensor]}, out.aux, lander)
+                                fr.extra["evidential_absent"] = np.where(
+                                    out.observed, pipeline.evidential.assess(out.features, ctx),
+                                    np.nan)
+                            frs.append(fr)
                         bar.advance(task)
                     fault_frames[key] = frs
     engines_metrics = aggregate(nominal, calibrators=calibrators)
@@ -825,12 +939,13 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
             key: {"description": _fault_text(key), "noise": _fault_noise(fault_info[key]),
                   "delta": fault_summary(engines_metrics, aggregate(frs))}
             for key, frs in fault_frames.items()}
-        metrics["evidential_fault"] = {
-            sensor: {t: v for t, v in evidential_fault_summary(
-                nominal, fault_frames[f"{sensor}_failed"]).items()
-                if any(s.tier == int(t) and sensor in frame_inputs(s)[1].get("active", ())
-                       for s in samples)}
-            for sensor in SENSORS}
+        for mode in ("failed", "degraded"):
+            metrics[f"evidential_{'fault' if mode == 'failed' else 'degraded'}"] = {
+                sensor: {t: v for t, v in evidential_fault_summary(
+                    nominal, fault_frames[f"{sensor}_{mode}"]).items()
+                    if any(s.tier == int(t) and sensor in frame_inputs(s)[1].get("active", ())
+                           for s in samples)}
+                for sensor in SENSORS}
     metrics["detectors"] = _summarise_detector(det_acc)
     metrics["registration"] = {
         sensor: {"median_m": float(np.median(v["median_m"])), "p95_m": float(np.median(

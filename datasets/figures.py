@@ -282,6 +282,23 @@ def _map_panel(ax, scores, view: TerrainView | None, extent, title):
     ax.set_title(title, fontsize=9)
 
 
+def _hazard_circles(ax, hz: np.ndarray, extent, *, max_n: int = 400) -> None:
+    """Outline hazards (rows x, y, diameter) inside ``extent``: the ``max_n`` largest."""
+    from matplotlib.collections import EllipseCollection
+
+    x0, x1, y0, y1 = extent
+    inside = (hz[:, 0] >= x0) & (hz[:, 0] <= x1) & (hz[:, 1] >= y0) & (hz[:, 1] <= y1)
+    h = hz[inside]
+    if not len(h):
+        return
+    h = h[np.argsort(-h[:, 2])[:max_n]]
+    # at least a visible ring: 1 % of the panel width
+    d = np.maximum(h[:, 2], 0.01 * (x1 - x0))
+    ax.add_collection(EllipseCollection(d, d, np.zeros(len(h)), units="xy", offsets=h[:, :2],
+                                        offset_transform=ax.transData, facecolors="none",
+                                        edgecolors="r", linewidths=0.6))
+
+
 def figure_features(path, *, terrain_image: np.ndarray, terrain_extent,
                     tiers: Mapping[int, dict], catalogue: Sequence[dict] = ()) -> Path:
     """Figure 1 style: the terrain (left) and the features extracted at each tier (right).
@@ -293,14 +310,18 @@ def figure_features(path, *, terrain_image: np.ndarray, terrain_extent,
     terrain_extent : (x0, x1, y0, y1)
     tiers : {tier: {"features": {name: (ny, nx)}, "extent": (x0, x1, y0, y1), "label": str}}
         One frame per tier; features in their registered grid (row 0 = south).
-    catalogue : sequence of dicts with ``x, y, diameter`` (craters/rocks), drawn as
-        circles on every panel to show the registration.
+    catalogue : sequence of dicts with ``x, y, diameter`` and ``kind`` ("crater" or
+        "rock"), drawn as circles to show the registration (the 400 largest per
+        panel; rocks only in tier 3, where they span cells).
     """
     plt = _plt()
+    hz_all = np.array([[h["x"], h["y"], h["diameter"]] for h in catalogue], float).reshape(-1, 3)
+    is_rock = np.array([h.get("kind") == "rock" for h in catalogue], bool)
     ncol = max((len(t["features"]) for t in tiers.values()), default=1)
     nrow = max(len(tiers), 1)
     fig = plt.figure(figsize=(3.2 + 2.4 * ncol, 2.5 * nrow + 0.4))
-    gs = fig.add_gridspec(nrow, ncol + 1, width_ratios=[1.4] + [1] * ncol)
+    gs = fig.add_gridspec(nrow, ncol + 1, width_ratios=[1.4] + [1] * ncol, wspace=0.35,
+                          hspace=0.35)
     ax = fig.add_subplot(gs[:, 0])
     ax.imshow(terrain_image, extent=terrain_extent, cmap="gray")
     ax.set_title("terrain (Mitsuba)", fontsize=9)
@@ -313,13 +334,14 @@ def figure_features(path, *, terrain_image: np.ndarray, terrain_extent,
         for c, (name, arr) in enumerate(entry["features"].items()):
             a = fig.add_subplot(gs[r, c + 1])
             arr = np.asarray(arr, dtype=float)
-            cmap = "gray_r" if name in ("craters", "rocks") else "viridis"
+            boolean = name in ("craters", "rocks")
             im = a.imshow(np.ma.masked_invalid(arr), origin="lower", extent=entry["extent"],
-                          cmap=cmap, interpolation="nearest")
-            for h in catalogue:
-                if x0 <= h["x"] <= x1 and y0 <= h["y"] <= y1:
-                    a.add_patch(plt.Circle((h["x"], h["y"]), h["diameter"] / 2, fill=False,
-                                           ec="r", lw=0.6))
+                          cmap="gray_r" if boolean else "viridis", interpolation="nearest",
+                          vmin=0 if boolean else None, vmax=1 if boolean else None)
+            # rocks are sub-cell above tier 3: outline craters there, everything in tier 3
+            _hazard_circles(a, hz_all if tier >= 3 else hz_all[~is_rock], (x0, x1, y0, y1))
+            if c > 0:
+                a.tick_params(labelleft=False)
             a.set_xlim(x0, x1)
             a.set_ylim(y0, y1)
             a.set_title(f"tier {tier}: {name}", fontsize=8)
@@ -372,11 +394,24 @@ def figure_decision_fusion(path, *, scores: Mapping[str, np.ndarray], safe, obse
     return _save(fig, path)
 
 
+_ROWS = (("fuzzy", "bayes", "evidential"), ("min", "max", "avg", "learned"))
+
+
 def _by_tier_axes(n_tiers: int, *, title: str):
+    """Axes (2, n_tiers): single engines on the top row, decision fusion below."""
     plt = _plt()
-    fig, axes = plt.subplots(1, n_tiers, figsize=(4.0 * n_tiers, 3.8), squeeze=False)
+    fig, axes = plt.subplots(2, n_tiers, figsize=(4.0 * n_tiers, 7.2), squeeze=False)
     fig.suptitle(title, fontsize=10)
-    return fig, axes[0]
+    return fig, axes
+
+
+def _panels(axes, cells):
+    """(ax, tier, engine -> (s, y)) for each panel; engines outside the rows go below."""
+    for c, tier in enumerate(sorted(cells)):
+        for r, row in enumerate(_ROWS):
+            chosen = {e: v for e, v in cells[tier].items()
+                      if e in row or (r == 1 and all(e not in rw for rw in _ROWS))}
+            yield axes[r, c], tier, chosen
 
 
 def figure_roc(path, *, cells: Mapping[str, Mapping[str, tuple]]) -> Path:
@@ -386,10 +421,9 @@ def figure_roc(path, *, cells: Mapping[str, Mapping[str, tuple]]) -> Path:
     ----------
     cells : {tier: {engine: (scores (n,), safe (n,))}}
     """
-    tiers = sorted(cells)
-    fig, axes = _by_tier_axes(len(tiers), title="ROC, unsafe cells as positives")
-    for ax, tier in zip(axes, tiers, strict=True):
-        for engine, (s, y) in cells[tier].items():
+    fig, axes = _by_tier_axes(len(cells), title="ROC, unsafe cells as positives")
+    for ax, tier, chosen in _panels(axes, cells):
+        for engine, (s, y) in chosen.items():
             if M.undefined_reason(y):
                 continue
             fpr, tpr, _ = M.roc_curve(s, y)
@@ -406,11 +440,10 @@ def figure_roc(path, *, cells: Mapping[str, Mapping[str, tuple]]) -> Path:
 def figure_reliability(path, *, cells: Mapping[str, Mapping[str, tuple]], n_bins: int = 10,
                        ) -> Path:
     """Reliability diagrams (observed safe fraction against score) per engine and tier."""
-    tiers = sorted(cells)
-    fig, axes = _by_tier_axes(len(tiers), title="Reliability (raw scores; fuzzy and evidential "
+    fig, axes = _by_tier_axes(len(cells), title="Reliability (raw scores; fuzzy and evidential "
                               "scores are not probabilities)")
-    for ax, tier in zip(axes, tiers, strict=True):
-        for engine, (s, y) in cells[tier].items():
+    for ax, tier, chosen in _panels(axes, cells):
+        for engine, (s, y) in chosen.items():
             if len(s) == 0:
                 continue
             ms, frac, counts = M.reliability_curve(s, y, n_bins=n_bins)

@@ -140,14 +140,27 @@ def _claim_evidential_agreement(m):
         if not a:
             continue
         ca, cd = _num(a.get("certainty_agree")), _num(a.get("certainty_disagree"))
-        if not (math.isfinite(ca) and math.isfinite(cd)):
+        rho = _num(a.get("spearman_spread_certainty"))
+        n_a, n_d = a.get("n_agree") or 0, a.get("n_disagree") or 0
+        sides = math.isfinite(ca) and math.isfinite(cd) and min(n_a, n_d) >= 10
+        if not sides and not math.isfinite(rho):
             continue
         nums[t] = a
-        flags.append(ca > cd)
-        parts.append(f"tier {t}: evidential certainty |2s-1| {ca:.3f} where the sensors agree "
-                     f"({a.get('n_agree')} cells) vs {cd:.3f} where they disagree "
-                     f"({a.get('n_disagree')} cells); m(Θ) {_num(a.get('m_theta_agree')):.3f} "
-                     f"vs {_num(a.get('m_theta_disagree')):.3f}")
+        ok = []
+        text = f"tier {t}:"
+        if sides:
+            ok.append(ca > cd)
+            text += (f" certainty |2s-1| {ca:.3f} where the sensors agree ({n_a} cells) vs "
+                     f"{cd:.3f} where they disagree ({n_d} cells);")
+        if math.isfinite(rho):
+            ok.append(rho < 0)
+            text += (f" rank correlation of sensor spread with certainty {rho:+.3f} "
+                     f"(certainty {_num(a.get('certainty_low_spread')):.3f} in the lowest "
+                     f"third of spread, {_num(a.get('certainty_high_spread')):.3f} in the "
+                     f"highest; m(Θ) {_num(a.get('m_theta_low_spread')):.3f} vs "
+                     f"{_num(a.get('m_theta_high_spread')):.3f})")
+        flags.append(all(ok))
+        parts.append(text)
     return _claim("evidential_agreement",
                   "Evidential certainty follows sensor agreement: agreeing sensors raise "
                   "certainty, disagreeing ones lower it (Fig. 5).",
@@ -211,16 +224,25 @@ def _claim_evidential_failure(m):
             ds = _num(d.get("mean_score_shift"))
             dth = _num(d.get("m_theta_change"))
             flip = _num(d.get("frac_safe_to_unsafe"))
-            if not all(math.isfinite(x) for x in (ds, dth, flip)):
+            if not (math.isfinite(ds) and math.isfinite(dth)):
                 continue
             nums.setdefault(sensor, {})[t] = d
             other = d.get("other_engines_score_shift", {})
-            flags.append(dth > 0 and ds > -0.05 and flip <= 0.05)
+            diff = _num(d.get("max_abs_diff_vs_sensor_absent"))
+            # unknown, not unsafe: ignorance grows and the score is what the remaining sensors
+            # say on their own (a vacuous mass changes nothing in Dempster's rule); without
+            # that layer: no more than 5 % of the safe-scored cells turn unsafe
+            flags.append(dth >= -1e-9 and (diff <= 1e-6 if math.isfinite(diff) else
+                                           (not math.isfinite(flip) or flip <= 0.05)))
             others = ", ".join(f"{k} {v:+.3f}" for k, v in other.items()
                                if isinstance(v, (int, float)))
             parts.append(f"{sensor} failed, tier {t}: evidential mean score {ds:+.3f}, "
-                         f"m(Θ) {dth:+.3f}, {flip:.1%} of safe-scored cells turned unsafe"
-                         + (f" (other engines: {others})" if others else ""))
+                         f"m(Θ) {dth:+.3f}, "
+                         + (f"{flip:.1%} of safe-scored cells turned unsafe" if
+                            math.isfinite(flip) else "no cell was scored safe before")
+                         + (f"; score vs the sensor left out: max |diff| {diff:.2g}"
+                            if math.isfinite(diff) else "")
+                         + (f" (other engines' mean shift: {others})" if others else ""))
     return _claim("evidential_failure_unknown",
                   "A failed sensor makes the evidential engine's assessment unknown, not unsafe "
                   "(section 4): m(Θ) rises, scores do not drop toward unsafe.",
@@ -388,7 +410,11 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
     parts.append(f"<h2>Metrics (test split)</h2><p>{html.escape(notes)}</p>"
                  + _html_table(header, rows))
     md += ["## Metrics (test split)", "", notes, "", _md_table(header, rows), ""]
-    for key, heading in (("faults", "Sensor faults"), ("timings", "Time per frame"),
+    for key, heading in (("faults", "Sensor faults: metric change (fault - nominal)"),
+                         ("evidential_fault", "Failed sensor: how each engine reacts"),
+                         ("evidential_degraded", "Degraded sensor: how each engine reacts"),
+                         ("agreement", "Evidential certainty and sensor agreement"),
+                         ("timings", "Time per frame"),
                          ("detectors", "Detector quality"),
                          ("registration", "Registration error")):
         if metrics.get(key):

@@ -85,32 +85,41 @@ def _safe_mask(labels) -> np.ndarray:
 
 
 def _split_features(result, tier: int):
-    """(features, aux, observed) from whatever ``extract_features`` returns.
+    """(features, aux, observed) from what ``extract_features`` returns.
 
-    Accepts a mapping of named grids (auxiliary layers under ``aux``, the
-    observed mask under ``observed`` if given) or an object with ``features``,
-    ``aux`` / ``layers`` and ``observed`` attributes.
+    A :class:`landsafe.fusion.features.FeatureSet` (a mapping of the feature
+    grids with ``.aux`` and ``.observed``), or a plain mapping of grids (aux
+    under ``aux``, the mask under ``observed``; derived from the features if absent).
     """
     from landsafe.fusion import FEATURES_BY_TIER
 
     names = tuple(FEATURES_BY_TIER[tier])
-    if isinstance(result, Mapping):
+    if hasattr(result, "features") and hasattr(result, "observed"):
+        raw = dict(result.features)
+        aux = dict(getattr(result, "aux", None) or {})
+        observed = result.observed
+    else:
         raw = dict(result)
         aux = dict(raw.pop("aux", None) or {})
         observed = raw.pop("observed", None)
-    else:
-        raw = dict(result.features)
-        aux = dict(getattr(result, "aux", None) or getattr(result, "layers", None) or {})
-        observed = getattr(result, "observed", None)
     features = {k: np.asarray(raw[k], dtype=float) for k in names if raw.get(k) is not None}
-    for k, v in raw.items():  # anything else the extractor returned is auxiliary
-        if k not in features and k not in aux and isinstance(v, np.ndarray):
-            aux[k] = v
+    detections = {k: list(getattr(result, k, None) or []) for k in ("craters", "rocks")}
     if observed is None:
         observed = np.zeros(np.shape(next(iter(features.values()))), bool)
         for v in features.values():
             observed |= np.isfinite(v)
-    return features, aux, np.asarray(observed, dtype=bool)
+    return features, aux, np.asarray(observed, dtype=bool), detections
+
+
+#: Certainty inputs (landsafe.fusion.certainty) under the names of the feature
+#: extractor's auxiliary layers (landsafe.fusion.features.AUX_LAYERS).
+_CONTEXT_ALIASES = {
+    "lidar_incidence": "incidence_angle",
+    "radar_incidence": "incidence_angle",
+    "lidar_range": "range_lidar",
+    "radar_range": "range_radar",
+    "camera_range": "range_camera",
+}
 
 
 # --------------------------------------------------------------------------- pipeline
@@ -121,7 +130,8 @@ class PipelineOutput:
     ``scores`` maps every engine and fusion (fuzzy, bayes, evidential, min, max,
     avg, learned) to a ``(ny, nx)`` grid, NaN outside ``observed``; ``layers``
     holds the evidential ``m_theta`` and ``conflict`` and the fuzzy per-sensor
-    scores; ``timings`` seconds per stage.
+    scores; ``timings`` seconds per stage; ``detections`` the crater and rock
+    detections (image coordinates) behind the features.
     """
 
     tier: int
@@ -131,6 +141,7 @@ class PipelineOutput:
     scores: dict
     layers: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    detections: dict = field(default_factory=dict)
 
 
 class OnboardPipeline:
@@ -183,8 +194,8 @@ class OnboardPipeline:
                    evidential=evidential, learned=learned, weights=model.get("weights"))
 
     # stages ----------------------------------------------------------------------------
-    def extract(self, observation, meta: Mapping, grid) -> tuple[dict, dict, np.ndarray]:
-        """Features of the frame's tier, auxiliary layers and the observed mask."""
+    def extract(self, observation, meta: Mapping, grid) -> tuple[dict, dict, np.ndarray, dict]:
+        """Features of the frame's tier, auxiliary layers, the observed mask, detections."""
         from landsafe.fusion import extract_features
 
         tier = int(meta["tier"])
@@ -192,8 +203,18 @@ class OnboardPipeline:
 
     @staticmethod
     def context(meta: Mapping, aux: Mapping, lander) -> dict:
-        return {"tier": int(meta["tier"]), "lander": lander, "meta": meta, "aux": dict(aux),
-                **dict(aux)}
+        """The engines' context: tier, lander, onboard meta and the auxiliary layers.
+
+        The layers are passed both under ``aux`` and at the top level, plus the
+        names the certainty rules look up (``<sensor>_incidence``, ``range``).
+        """
+        layers = dict(aux)
+        for name, src in _CONTEXT_ALIASES.items():
+            if name not in layers and aux.get(src) is not None:
+                layers[name] = aux[src]
+        ranges = {s: layers[f"{s}_range"] for s in SENSORS if layers.get(f"{s}_range") is not None}
+        return {**layers, "tier": int(meta["tier"]), "lander": lander, "meta": meta,
+                "aux": dict(aux), "range": ranges}
 
     def assess(self, features: Mapping, context: Mapping, observed: np.ndarray,
                *, timings: dict | None = None) -> tuple[dict, dict]:
@@ -249,13 +270,13 @@ class OnboardPipeline:
     def run(self, observation, meta: Mapping, grid, lander) -> PipelineOutput:
         """The whole onboard chain for one frame (features timed as ``features``)."""
         t = time.perf_counter()
-        features, aux, observed = self.extract(observation, meta, grid)
+        features, aux, observed, detections = self.extract(observation, meta, grid)
         timings = {"features": time.perf_counter() - t}
         ctx = self.context(meta, aux, lander)
         scores, layers = self.assess(features, ctx, observed, timings=timings)
         timings["total"] = sum(timings.values())
         return PipelineOutput(int(meta["tier"]), features, aux, observed, scores, layers,
-                              timings)
+                              timings, detections)
 
 
 def _check_model(model) -> None:
@@ -303,7 +324,7 @@ def _collect_features(samples, pipeline: OnboardPipeline, progress, description)
     task = progress.add_task(description, total=len(samples))
     for sample in samples:
         obs, meta, grid, lander = frame_inputs(sample)
-        feats, aux, observed = pipeline.extract(obs, meta, grid)
+        feats, aux, observed, _ = pipeline.extract(obs, meta, grid)
         out[int(meta["tier"])].append(
             (feats, _safe_mask(sample.labels), observed, pipeline.context(meta, aux, lander)))
         progress.advance(task)
@@ -359,13 +380,17 @@ def train(dataset_dir: str | Path, out: str | Path, *, max_cells: int = 200_000,
     with progress_bar(progress) as bar:
         tr = _collect_features(train_s, pipeline, bar, "train: features")
         va = _collect_features(val_s, pipeline, bar, "val: features") if val_s else {}
-    # fuzzy camera-roughness breakpoints from the training f3 values (quantile mode)
-    if pipeline.fuzzy.camera_mode == "quantile":
-        f3 = [f["camera_roughness"][o] for t in (2, 3) for f, _, o, _ in tr[t]
-              if f.get("camera_roughness") is not None]
-        f3 = np.concatenate(f3) if f3 else np.zeros(0)
-        if np.isfinite(f3).any():
-            pipeline.fuzzy.fit_camera_breakpoints(f3, provenance={"dataset": str(dataset_dir)})
+    # fuzzy camera-roughness breakpoints: quantiles of the training f3 values. f3 is an
+    # intensity variance in the camera's radiometric units, so absolute breakpoints do not
+    # carry over between rigs (fusion/data/membership.toml recommends the quantile mode)
+    f3 = [f["camera_roughness"][o] for t in (2, 3) for f, _, o, _ in tr[t]
+          if f.get("camera_roughness") is not None]
+    f3 = np.concatenate(f3) if f3 else np.zeros(0)
+    if np.isfinite(f3).any():
+        pipeline.fuzzy.fit_camera_breakpoints(f3, provenance={"dataset": str(dataset_dir),
+                                                              "cells": int(f3.size)})
+        lines.append("fuzzy: camera roughness breakpoints = training quantiles "
+                     + ", ".join(f"{v:.3g}" for v in pipeline.fuzzy.camera_points))
     data, provenance = {}, {"dataset": str(Path(dataset_dir).resolve()),
                             "train_frames": {}, "train_cells": {}, "train_safe_fraction": {}}
     for tier in (1, 2, 3):
