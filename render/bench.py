@@ -2,8 +2,10 @@
 
 Targets on the 2-core reference machine: camera 1024^2 at 4 spp <= 1.5 s
 warm, lidar 100^2 <= 10 ms, radar 10x10 <= 5 ms per frame, and the ray path
-(Morton-sorted, aligned, ``ray_intersect_preliminary`` + float64 refinement)
-at >= 0.8x the ray rate of plain ``scene.ray_intersect`` on the same rays.
+(:meth:`FrameScene.cast`: Morton order, aligned batches, one minimal
+``ray_intersect`` kernel, hits back in input order) at >= 0.8x the ray rate
+of plain ``scene.ray_intersect`` on the same rays. Every result records the
+1-minute load average (the machine is shared).
 """
 
 from __future__ import annotations
@@ -183,11 +185,22 @@ def bench_ray_rate() -> dict:
     return out
 
 
+def _with_load(fn):
+    @functools.wraps(fn)
+    def run():
+        import os
+
+        out = fn()
+        out["loadavg_1min"] = os.getloadavg()[0]
+        return out
+    return run
+
+
 BENCHMARKS = {
-    "camera_1024_4spp_warm": bench_camera_warm,
-    "camera_1024_4spp_cold": bench_camera_cold,
-    "lidar_100x100": bench_lidar,
-    "radar_10x10": bench_radar,
-    "scene_build_budget": bench_scene_build,
-    "ray_rate": bench_ray_rate,
+    "camera_1024_4spp_warm": _with_load(bench_camera_warm),
+    "camera_1024_4spp_cold": _with_load(bench_camera_cold),
+    "lidar_100x100": _with_load(bench_lidar),
+    "radar_10x10": _with_load(bench_radar),
+    "scene_build_budget": _with_load(bench_scene_build),
+    "ray_rate": _with_load(bench_ray_rate),
 }

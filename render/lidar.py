@@ -1,9 +1,9 @@
 """Scanning lidar: time-of-flight range and return intensity per scan ray.
 
 Each scan ray (``pixel_directions(shape, fov_deg)`` on the true pose) is cast
-with :meth:`FrameScene.cast` (``ray_intersect_preliminary`` on Morton-sorted,
-aligned batches, refined in float64): the true range is the distance along
-the ray (time of flight x c / 2). Measurement model:
+with :meth:`FrameScene.cast` (one ``ray_intersect`` kernel on a 64-byte-aligned
+batch in the cached Morton order of the scan grid): the true range is the
+distance along the ray (time of flight x c / 2). Measurement model:
 
 * relative return power ``s = (albedo / 0.25) * cos(incidence) * (1 km / R)^2``
   (an extended Lambertian target fills the spot) -> ``lidar_intensity``;
@@ -16,11 +16,24 @@ the ray (time of flight x c / 2). Measurement model:
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from landsafe.render.geometry import pixel_directions, rays_world
+from landsafe.render.geometry import pixel_directions
+from landsafe.render.scene import morton_order
 
-__all__ = ["render_lidar"]
+__all__ = ["render_lidar", "scan_grid"]
+
+
+@functools.lru_cache(maxsize=64)
+def scan_grid(shape: tuple[int, int], fov_deg: float):
+    """Sensor-frame unit directions (rows*cols, 3) of a scan grid and their Morton order."""
+    d = pixel_directions(tuple(shape), fov_deg).reshape(-1, 3)
+    order = morton_order(d)
+    d.flags.writeable = False
+    order.flags.writeable = False
+    return d, order
 
 
 def render_lidar(frame_scene, pose, spec, *, rng=None) -> dict:
@@ -41,9 +54,10 @@ def render_lidar(frame_scene, pose, spec, *, rng=None) -> dict:
     ``normals``, ``dropout`` (bool).
     """
     shape = spec.shape
-    o, d = rays_world(pose, pixel_directions(shape, spec.fov_deg))
-    d = d.reshape(-1, 3)
-    hits = frame_scene.cast(o, d)
+    pose = np.asarray(pose, dtype=float)
+    d_sensor, order = scan_grid(shape, float(spec.fov_deg))
+    o, d = pose[:3, 3], d_sensor @ pose[:3, :3].T
+    hits = frame_scene.cast(o, d, order=order)
     r_true = hits.t
     cos_i = np.clip(-np.einsum("ij,ij->i", hits.normals, d), 0.0, 1.0)
     albedo = frame_scene.albedo_at(hits)

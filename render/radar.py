@@ -32,13 +32,15 @@ Range gate: estimates outside ``[range_min, range_max]`` are NaN.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
-from landsafe.render.geometry import pixel_directions, rays_world
+from landsafe.render.geometry import pixel_directions
+from landsafe.render.scene import morton_order
 
-__all__ = ["beam_pattern", "render_radar", "waveform_range"]
+__all__ = ["beam_pattern", "beam_rays", "render_radar", "waveform_range"]
 
 
 def beam_pattern(spec):
@@ -72,6 +74,26 @@ def _subray_directions(beam_dirs, offsets):
     ta, tb = np.tan(offsets[:, 0]), np.tan(offsets[:, 1])
     d = d0[:, None, :] + ta[None, :, None] * e1[:, None, :] + tb[None, :, None] * e2[:, None, :]
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+@functools.lru_cache(maxsize=32)
+def beam_rays(spec):
+    """Cached sensor-frame rays of a radar: beam axes then sub-rays.
+
+    Returns
+    -------
+    dirs : (beams + beams*m, 3), order : Morton trace order, weights : (m,),
+    curvature : float (the beam-curvature factor ``sum(w / cos delta)``)
+    """
+    beams = pixel_directions(spec.shape, spec.fov_deg)
+    offsets, weights = beam_pattern(spec)
+    sub = _subray_directions(beams, offsets)
+    dirs = np.concatenate([beams.reshape(-1, 3), sub.reshape(-1, 3)])
+    order = morton_order(dirs)
+    cos_delta = np.cos(np.hypot(offsets[:, 0], offsets[:, 1]))
+    for a in (dirs, order, weights):
+        a.flags.writeable = False
+    return dirs, order, weights, float((weights / cos_delta).sum())
 
 
 def waveform_range(waveform, start, spec, *, noise_sigma=0.0, curvature=1.0):
@@ -137,14 +159,11 @@ def render_radar(frame_scene, pose, spec, *, rng=None) -> dict:
     """
     shape = spec.shape
     nbeam = shape[0] * shape[1]
-    beams = pixel_directions(shape, spec.fov_deg)
-    offsets, weights = beam_pattern(spec)
+    pose = np.asarray(pose, dtype=float)
+    all_dirs, order, weights, curvature = beam_rays(spec)
     m = len(weights)
-    sub = _subray_directions(beams, offsets)  # sensor frame
-    axis = beams.reshape(-1, 3)
-    all_dirs = np.concatenate([axis, sub.reshape(-1, 3)])
-    o, d = rays_world(pose, all_dirs)
-    hits = frame_scene.cast(o, d)
+    o, d = pose[:3, 3], all_dirs @ pose[:3, :3].T
+    hits = frame_scene.cast(o, d, order=order)
     axis_t = hits.t[:nbeam]
     axis_pts = hits.points[:nbeam]
     r = hits.t[nbeam:].reshape(nbeam, m)
@@ -161,7 +180,7 @@ def render_radar(frame_scene, pose, spec, *, rng=None) -> dict:
     start = np.where(have, np.floor((rmin - 16 * spec.pulse_sigma_m) / spec.bin_m) * spec.bin_m,
                      0.0)
     nbins = spec.n_bins
-    half = int(math.ceil(6.0 * spec.pulse_sigma_m / spec.bin_m))
+    half = int(math.ceil(4.5 * spec.pulse_sigma_m / spec.bin_m))
     pos = (np.where(ok, r, 0.0) - start[:, None]) / spec.bin_m - 0.5  # fractional bin index
     k0 = np.floor(pos).astype(np.int64)
     offs = np.arange(-half, half + 2)
@@ -176,8 +195,6 @@ def render_radar(frame_scene, pose, spec, *, rng=None) -> dict:
     noisy = rng is not None and spec.noise
     if noisy:
         wf = wf + rng.normal(0.0, sigma_n, size=wf.shape)
-    cos_delta = np.cos(np.hypot(offsets[:, 0], offsets[:, 1]))
-    curvature = float((weights / cos_delta).sum())
     rng_est = waveform_range(wf, start, spec, noise_sigma=sigma_n if noisy else 0.0,
                              curvature=curvature)
     rng_est[~have] = np.nan

@@ -128,7 +128,7 @@ def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None =
         tr["camera_blur_px"] = [float(blur[0]), float(blur[1])]
         if truth:
             o, d = rays_world(pose, pixel_directions(cam.shape, cam.fov_deg))
-            hits = fs.cast(o, d.reshape(-1, 3), refine=False, sort=False)
+            hits = fs.cast(o, d.reshape(-1, 3), sort=False)
             pts = hits.points.reshape(*cam.shape, 3)
             tr["camera_points"] = pts.astype(np.float32)
             tr["camera_true_range"] = hits.t.reshape(cam.shape).astype(np.float32)

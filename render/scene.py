@@ -21,9 +21,12 @@ distance (GSD), under a vertex budget:
 
 Mitsuba works in float32, so the scene is expressed relative to a local
 origin ``offset`` near the boresight ground point; :meth:`FrameScene.cast`
-takes terrain-frame rays in float64, hands them to ``ray_intersect_preliminary``
-Morton-sorted in 64-byte-aligned batches, and refines every hit in float64
-against its triangle (exact ranges for planar ground).
+takes terrain-frame rays in float64 and traces them in Morton order from
+64-byte-aligned batches with one ``ray_intersect`` kernel (ranges to ~1e-7 of
+the distance), or with ``precision="float64"`` through
+``ray_intersect_preliminary`` plus an exact float64 range against the hit
+triangle. Two sentinel triangles fix the scene bounds so that new frames
+reuse the compiled kernels.
 """
 
 from __future__ import annotations
@@ -39,6 +42,12 @@ from landsafe.terrain.config import ConfigError, LandsafeError
 __all__ = ["Patch", "Footprint", "TerrainMesh", "FrameScene", "Hits", "plan_patches",
            "sensor_footprints", "build_mesh",
            "build_scene", "morton_order", "aligned_empty", "DEFAULT_VERTEX_BUDGET"]
+
+#: Ray batches up to this size trace on ``SMALL_BATCH_THREADS`` drjit threads
+#: (0, the default, leaves drjit's thread count alone; 1 avoids idle workers
+#: spinning beside the numpy work of a tiny batch but costs a pool resize).
+SMALL_BATCH = 65536
+SMALL_BATCH_THREADS = 0
 
 #: Default vertex budget of a frame's mesh (BVH build ~1-2 s on 2 cores).
 DEFAULT_VERTEX_BUDGET = 1_000_000
@@ -440,25 +449,31 @@ class FrameScene:
             self._scene = self.mitsuba_scene(self.extra)
         return self._scene
 
-    def cast(self, origins, directions, *, refine=True, sort=True) -> Hits:
+    def cast(self, origins, directions, *, precision="float32", sort=True,
+             order=None) -> Hits:
         """Intersect terrain-frame rays with the mesh.
 
         Parameters
         ----------
         origins : (3,) or (n, 3) float, m, terrain frame
         directions : (n, 3) float, unit vectors
-        refine : bool
-            True: ``ray_intersect_preliminary`` then the range, point and
-            normal recomputed in float64 against the hit triangle (exact for
-            planar ground; for sensor ranges). False: Mitsuba's float32
-            ``ray_intersect`` (faster for many rays, ~0.1 mm at 1 km; albedo
-            not interpolated).
+        precision : {"float32", "float64"}
+            ``"float32"``: one ``ray_intersect`` kernel (minimal surface
+            interaction: range, geometric normal, triangle); ranges good to
+            ~1e-7 of the distance (0.1 mm at 1 km). ``"float64"``:
+            ``ray_intersect_preliminary`` for the triangle, then the range
+            recomputed in float64 against it (exact for planar ground at any
+            range).
         sort : bool
-            Morton-sort the rays before tracing (coherent traversal).
+            Trace in Morton order of the directions (coherent traversal).
+        order : (n,) int, optional
+            A precomputed trace order (e.g. the cached Morton order of a
+            sensor's fixed scan grid); overrides ``sort``.
 
         Returns
         -------
-        Hits, in input order.
+        Hits, in input order. Batches up to ``SMALL_BATCH`` rays may run on
+        ``SMALL_BATCH_THREADS`` drjit threads (see there).
         """
         import drjit as dr
 
@@ -466,9 +481,10 @@ class FrameScene:
         directions = np.asarray(directions, dtype=float).reshape(-1, 3)
         n = len(directions)
         origins = np.broadcast_to(np.asarray(origins, dtype=float), (n, 3))
-        order = morton_order(directions) if sort else np.arange(n)
-        o_loc = origins[order] - self.offset
-        d_s = directions[order]
+        if order is None:
+            order = morton_order(directions) if sort else None
+        o_loc = (origins if order is None else origins[order]) - self.offset
+        d_s = directions if order is None else directions[order]
         cols = []
         for arr in (o_loc, d_s):
             for k in range(3):
@@ -477,29 +493,54 @@ class FrameScene:
                 cols.append(mi.Float(buf))
         ray = mi.Ray3f(mi.Point3f(cols[0], cols[1], cols[2]),
                        mi.Vector3f(cols[3], cols[4], cols[5]))
-        if refine:
-            pi = self.scene.ray_intersect_preliminary(ray, coherent=bool(sort))
-            dr.eval(pi.t, pi.prim_index)  # one kernel for both outputs
-            t32 = np.array(pi.t, dtype=np.float64)
-            prim_s = np.array(pi.prim_index, dtype=np.int64)
-            hit_s = np.isfinite(t32) & (t32 < 0.5 * SCENE_BOUND)
-            prim = np.full(n, -1, dtype=np.int64)
-            prim[order] = np.where(hit_s, prim_s, -1)
-            return self._refine(origins, directions, prim)
-        si = self.scene.ray_intersect(ray, ray_flags=+mi.RayFlags.Minimal, coherent=True)
-        dr.eval(si.t, si.p, si.n, si.prim_index)
-        t = np.full(n, np.nan)
-        ts = np.array(si.t, dtype=np.float64)
+        threads = dr.thread_count()
+        small = n <= SMALL_BATCH and SMALL_BATCH_THREADS and threads > SMALL_BATCH_THREADS
+        if small:
+            dr.set_thread_count(SMALL_BATCH_THREADS)
+        try:
+            if precision == "float64":
+                pi = self.scene.ray_intersect_preliminary(ray, coherent=order is not None)
+                dr.eval(pi.t, pi.prim_index)  # one kernel for both outputs
+                ts = np.array(pi.t, dtype=np.float64)
+                prim_s = np.array(pi.prim_index, dtype=np.int64)
+                nrm_s = None
+            elif precision == "float32":
+                si = self.scene.ray_intersect(ray, ray_flags=+mi.RayFlags.Minimal,
+                                              coherent=order is not None)
+                dr.eval(si.t, si.n, si.prim_index)
+                ts = np.array(si.t, dtype=np.float64)
+                prim_s = np.array(si.prim_index, dtype=np.int64)
+                nrm_s = np.array(si.n, dtype=np.float64).T
+            else:
+                raise ConfigError(f"precision = {precision!r}: expected float32 or float64")
+        finally:
+            if small:
+                dr.set_thread_count(threads)
         hit_s = np.isfinite(ts) & (ts < 0.5 * SCENE_BOUND)
-        t[order] = np.where(hit_s, ts, np.nan)
-        pts = np.full((n, 3), np.nan)
-        pts[order] = np.where(hit_s[:, None], np.array(si.p, dtype=np.float64).T + self.offset,
-                              np.nan)
-        nrm = np.full((n, 3), np.nan)
-        nrm[order] = np.where(hit_s[:, None], np.array(si.n, dtype=np.float64).T, np.nan)
         prim = np.full(n, -1, dtype=np.int64)
-        prim[order] = np.where(hit_s, np.array(si.prim_index, dtype=np.int64), -1)
-        return Hits(t=t, points=pts, normals=nrm, albedo=None, prim=prim)
+        idx = slice(None) if order is None else order
+        prim[idx] = np.where(hit_s, prim_s, -1)
+        if nrm_s is None:
+            return self._refine(origins, directions, prim)
+        t = np.full(n, np.nan)
+        t[idx] = np.where(hit_s, ts, np.nan)
+        nrm = np.full((n, 3), np.nan)
+        nrm[idx] = np.where(hit_s[:, None], nrm_s, np.nan)
+        alb = None
+        if self.mesh.albedo is not None:
+            alb = np.full(n, np.nan)
+            ok = prim >= 0
+            alb[ok] = self.face_albedo[prim[ok]]
+        return Hits(t=t, points=origins + t[:, None] * directions, normals=nrm, albedo=alb,
+                    prim=prim)
+
+    @property
+    def face_albedo(self) -> np.ndarray:
+        """Mean vertex albedo of every triangle, (M,) (cached)."""
+        if getattr(self, "_face_albedo", None) is None:
+            a, f = self.mesh.albedo, self.mesh.faces
+            self._face_albedo = (a[f[:, 0]] + a[f[:, 1]] + a[f[:, 2]]) / 3.0
+        return self._face_albedo
 
     def _refine(self, origins, directions, prim) -> Hits:
         """Exact float64 ray-triangle-plane distances for the triangles Embree hit."""

@@ -257,20 +257,19 @@ def test_new_frames_reuse_compiled_kernels(mi):
     import drjit as dr
 
     rig = SMALL.replace(camera={"shape": (32, 32)}, lidar={"shape": (20, 20)})
-    dr.kernel_history()  # clear
+    sizes = {32 * 32 * rig.camera.spp: "camera", 20 * 20: "lidar"}
+    per_frame = []
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         for i in range(3):
+            dr.kernel_history()  # clear
             frame = make_frame(nadir_pose([3.0 * i, -i, 400.0 + 37 * i], yaw=0.1 * i,
                                           tilt=(0.01 * i, 0.02)))
             render_frame(Plane(0.01 * i, 0.02, i), frame, rig, Sun(30 + 7 * i, 40 * i),
                          seed=i, vertex_budget=20_000 + 5000 * i)
-        hist = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+            hist = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+            per_frame.append({(sizes[k["size"]], k["hash"]) for k in hist if k["size"] in sizes})
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
-    by_size = {}
-    for k in hist:
-        by_size.setdefault(k["size"], set()).add(k["hash"])
-    camera = by_size[32 * 32 * rig.camera.spp]
-    lidar = by_size[20 * 20]
-    assert len(camera) == 1 and len(lidar) == 1
+    assert {s for s, _ in per_frame[0]} == {"camera", "lidar"}
+    assert per_frame[0] == per_frame[1] == per_frame[2]
