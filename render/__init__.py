@@ -9,7 +9,14 @@
 Mitsuba is imported only when something is rendered.
 """
 
-from landsafe.render.descent import Descent, DescentSpec, Frame, frame_grid, frame_meta
+from landsafe.render.descent import (
+    Descent,
+    DescentSpec,
+    Frame,
+    frame_grid,
+    frame_meta,
+    random_sun,
+)
 from landsafe.render.geometry import Sun
 from landsafe.render.observation import Observation
 from landsafe.render.sensors import CameraSpec, LidarSpec, RadarSpec, SensorRig, TierSpec
@@ -27,6 +34,7 @@ __all__ = [
     "TierSpec",
     "frame_grid",
     "frame_meta",
+    "random_sun",
     "render_frame",
 ]
 

@@ -28,14 +28,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from importlib import resources
 
 import numpy as np
 
-from landsafe.render.geometry import NADIR, rotation_matrix
+from landsafe.render.geometry import NADIR, Sun, rotation_matrix
 from landsafe.render.sensors import SensorRig
-from landsafe.terrain.config import ConfigError, bounds, from_mapping, to_mapping, validate
+from landsafe.terrain.config import (
+    ConfigError,
+    bounds,
+    from_mapping,
+    load_toml,
+    to_mapping,
+    validate,
+)
 
-__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta", "frame_grid", "footprint_side"]
+__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta", "frame_grid", "footprint_side",
+           "random_sun"]
 
 
 @dataclass(frozen=True)
@@ -90,7 +99,33 @@ class DescentSpec:
                 )
 
     def to_dict(self) -> dict:
-        return to_mapping(self)
+        d = to_mapping(self)
+        d["frame_altitudes"] = list(self.frame_altitudes)
+        return d
+
+    @classmethod
+    def from_mapping(cls, data) -> DescentSpec:
+        return from_mapping(cls, data)
+
+    @classmethod
+    def from_toml(cls, path=None) -> DescentSpec:
+        """Spec from a TOML file (default: the packaged ``data/descent.toml``)."""
+        if path is None:
+            path = resources.files("landsafe.render") / "data" / "descent.toml"
+        return cls.from_mapping(load_toml(path))
+
+
+def random_sun(seed, *, elevation_deg=(15.0, 60.0), azimuth_deg=(0.0, 360.0)) -> Sun:
+    """A sun drawn uniformly in elevation and azimuth ranges (degrees), seeded."""
+    rng = np.random.default_rng(seed)
+    for name, (lo, hi) in (("elevation_deg", elevation_deg), ("azimuth_deg", azimuth_deg)):
+        if not lo <= hi:
+            raise ConfigError(f"{name} = {[lo, hi]!r}: expected [low, high] with low <= high")
+    if not (0.0 < elevation_deg[0] and elevation_deg[1] <= 90.0):
+        raise ConfigError(f"elevation_deg = {list(elevation_deg)!r}: expected within (0, 90]")
+    el = float(rng.uniform(*elevation_deg))
+    az = float(rng.uniform(*azimuth_deg)) % 360.0
+    return Sun(el, az)
 
 
 @dataclass(frozen=True, eq=False)

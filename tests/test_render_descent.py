@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from landsafe.render import Descent, SensorRig, Sun, frame_grid, frame_meta
+from landsafe.render import Descent, DescentSpec, SensorRig, Sun, frame_grid, frame_meta, random_sun
 from landsafe.render.geometry import pixel_directions
 from landsafe.terrain.config import ConfigError
 
@@ -145,3 +145,18 @@ def test_frame_grid_from_nav_pose():
         t = (ground - nav[2, 3]) / nav[2, 2]
         c = nav[:2, 3] + t * nav[:2, 2]
         assert abs(g.x0 + side / 2 - c[0]) <= g.cell and abs(g.y0 + side / 2 - c[1]) <= g.cell
+
+
+def test_descent_spec_toml_and_random_sun():
+    assert DescentSpec.from_toml() == DescentSpec()
+    spec = DescentSpec(frame_altitudes=(900.0, 100.0))
+    assert DescentSpec.from_mapping(json.loads(json.dumps(spec.to_dict()))) == spec
+    suns = [random_sun(i, elevation_deg=(20, 40), azimuth_deg=(90, 180)) for i in range(50)]
+    el = np.array([s.elevation_deg for s in suns])
+    az = np.array([s.azimuth_deg for s in suns])
+    assert el.min() >= 20 and el.max() <= 40 and az.min() >= 90 and az.max() <= 180
+    assert el.std() > 3 and random_sun(3) == random_sun(3)
+    with pytest.raises(ConfigError, match="elevation_deg"):
+        random_sun(0, elevation_deg=(-5, 30))
+    with pytest.raises(ConfigError, match="elevation_deg"):
+        random_sun(0, elevation_deg=(10, 95))
