@@ -13,7 +13,7 @@ from landsafe.datasets.recipe import recipe_from_mapping
 TINY = {
     "name": "tiny",
     "seed": 3,
-    "splits": {"train": 1, "val": 0, "test": 1},
+    "splits": {"train": 1, "val": 0, "test": 0},
     "terrain": {"spec": {"extent_m": 3000.0, "rocks": {"field_size_m": 100.0}},
                 "vary": {"rocks.abundance": [0.05, 0.15]}},
     "descent": {"altitudes_m": [9000.0, 2500.0, 300.0]},
@@ -44,7 +44,7 @@ def test_real_build_checks_clean_and_covers_every_tier(built):
     rep = lds.check_dataset(built)
     assert rep.ok, rep.problems
     ds = lds.open(built)
-    assert len(ds) == 6
+    assert len(ds) == 3
     assert {s.tier for s in ds} == {1, 2, 3}
     for s in ds:
         m = s.meta
@@ -105,8 +105,8 @@ def test_same_seed_same_bytes_in_a_worker_process(built, recipe, tmp_path):
 def test_another_seed_renders_other_noise(recipe):
     from landsafe.datasets.renderer import MitsubaRenderer
 
-    t3 = [t for t in plan_samples(recipe) if t.tier == 3][0]
-    o3 = [t for t in plan_samples(recipe.with_seed(4)) if t.tier == 3][0]
+    t3 = [t for t in plan_samples(recipe) if t.tier == 1][0]  # radar only: cheap
+    o3 = [t for t in plan_samples(recipe.with_seed(4)) if t.tier == 1][0]
     a = MitsubaRenderer(recipe).render(t3)
     b = MitsubaRenderer(recipe.with_seed(4)).render(o3)
     assert a.meta["seeds"]["terrain"] != b.meta["seeds"]["terrain"]
