@@ -54,12 +54,15 @@ def project_catalogue(items, pose, shape, fov_deg, *, ground=None):
     return r, c, d_px
 
 
-def _match(det_rc, true_rc, radius):
-    """One-to-one matches (det_i, true_j) with distance <= radius[j]."""
+def _match(det_rc, true_rc, radius, allowed=None):
+    """One-to-one matches (det_i, true_j) with distance <= radius[j] (and ``allowed[i, j]``)."""
     if len(det_rc) == 0 or len(true_rc) == 0:
         return []
     dist = np.linalg.norm(det_rc[:, None, :] - true_rc[None, :, :], axis=-1)
-    cost = np.where(dist <= radius[None, :], dist, 1e9)
+    ok = dist <= radius[None, :]
+    if allowed is not None:
+        ok &= allowed
+    cost = np.where(ok, dist, 1e9)
     di, tj = linear_sum_assignment(cost)
     return [(i, j) for i, j in zip(di, tj, strict=True) if cost[i, j] < 1e9]
 
@@ -107,23 +110,30 @@ def score_craters(detections, craters, *, pose, shape, fov_deg, ground=None,
 
 def score_rocks(detections, rocks, *, pose, shape, fov_deg, ground=None,
                 height_bins=(0.0, 0.25, 0.5, 1.0, np.inf), min_diameter_px: float = 4.0,
-                match_fraction: float = 1.0) -> dict:
+                match_fraction: float = 1.0, min_detected_height: float = 0.0) -> dict:
     """Rock recall by true-height bin and height error of the matches.
 
     A detection matches a rock when its centre lies within ``match_fraction``
-    of the rock's projected diameter (at least 2 px) of the rock's centre.
+    of the rock's projected diameter (at least 2 px) of the rock's centre and,
+    if it reports ``width_px``, it is at least a third of the rock's projected
+    diameter wide (a speck next to a big rock is not its detection).
 
     Returns
     -------
     dict with ``bins`` (edges, m), ``recall_by_bin``, ``n_by_bin``, ``recall``,
     ``precision``, ``height_error_median`` (median ``|h_det - h| / h``),
-    ``height_bias`` (mean signed relative error), ``matches``.
+    ``height_bias`` (mean signed relative error), ``matches``.  Detections
+    lower than ``min_detected_height`` (m; ground-texture specks) are left out
+    before matching.
     """
+    detections = [q for q in detections if q.height >= min_detected_height]
     r, c, d_px = project_catalogue(rocks, pose, shape, fov_deg, ground=ground)
     inside = _inside(r, c, shape) & np.isfinite(d_px)
     det_rc = np.array([[q.row, q.col] for q in detections]).reshape(-1, 2)
     radius = np.where(inside, np.maximum(match_fraction * d_px, 2.0), -1.0)
-    matches = _match(det_rc, np.c_[r, c], radius)
+    widths = np.array([getattr(q, "width_px", np.inf) for q in detections], dtype=float)
+    allowed = widths[:, None] >= np.nan_to_num(d_px, nan=np.inf)[None, :] / 3.0
+    matches = _match(det_rc, np.c_[r, c], radius, allowed)
     heights = np.array([rk.height for rk in rocks], dtype=float)
     eligible = inside & (d_px >= min_diameter_px)
     hit = np.zeros(len(rocks), bool)

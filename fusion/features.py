@@ -326,6 +326,28 @@ def _sun_in_image(meta, plane):
     return az, el
 
 
+def _rocks_at_their_range(rocks, s, brange, geo, gsd):
+    """Rescale rock heights with the gsd at each rock (registered camera range there).
+
+    :func:`detect_rocks` uses one gsd for the whole image; the shadow of a rock
+    farther away covers fewer pixels.  (Rescaling with the sun elevation above
+    the lidar's 9×9-window plane at each rock was tried on a procedural
+    terrain and made the heights worse: that plane is far coarser than the
+    ground a shadow falls on.)
+    """
+    if not rocks:
+        return rocks
+    import dataclasses
+
+    nb_r, nb_c = brange.shape
+    br = np.clip((np.array([r.row for r in rocks]) // s).astype(int), 0, nb_r - 1)
+    bc = np.clip((np.array([r.col for r in rocks]) // s).astype(int), 0, nb_c - 1)
+    rng = brange[br, bc]
+    scale = np.where(np.isfinite(rng), rng * geo.pitch_rad / gsd, 1.0)
+    return [dataclasses.replace(r, height=float(r.height * k)) for r, k in zip(rocks, scale,
+                                                                                strict=True)]
+
+
 def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, observed_by, info,
                    *, stride, rock_height_limit_m):
     """f3, f4, f5 and the camera's aux layers, written into ``out`` / ``aux``.
@@ -382,6 +404,7 @@ def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, ob
         info["n_craters"] = len(craters)
     if "rocks" in wanted:
         rocks = detect_rocks(img, az, el, gsd)
+        rocks = _rocks_at_their_range(rocks, s, brange, geo, gsd)
         m = _blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m), s, "any")
         out["rocks"] = cells.any(m)  # Eq. 5
         rh = np.zeros(m.shape)

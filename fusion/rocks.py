@@ -16,9 +16,11 @@ the estimate is exact; for a rounded rock it reads low by the part of the
 rock between its top and its terminator (``rock_model="dome"`` corrects for a
 hemisphere-like profile, see :func:`detect_rocks`).
 
-Shadows that pair with a highlight on their anti-sun side are crater walls,
-not rocks (:func:`landsafe.fusion.craters.pair_shadows_with_highlights`), and
-are dropped unless ``keep_crater_shadows``.
+Shadows at least 8 px wide that pair with a highlight (background ratio above
+1.3) on their anti-sun side of at least 0.4 of their area are crater walls,
+not rocks
+(:func:`landsafe.fusion.craters.pair_shadows_with_highlights`), and are
+dropped unless ``keep_crater_shadows``.
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ def detect_rocks(
     *,
     shadow_ratio: float = 0.55,
     min_shadow_px: int = 2,
+    min_length_px: float = 1.5,
     max_width_px: float | None = None,
     rock_model: str = "flat",
     keep_crater_shadows: bool = False,
@@ -102,6 +105,9 @@ def detect_rocks(
         A pixel is shadow when ``image / background < shadow_ratio``.
     min_shadow_px : int
         Smallest shadow region kept, pixels.
+    min_length_px : float
+        Shortest measured shadow kept, pixels (shorter dark specks: facets of
+        a rock's lit side, texture of the ground; their heights are noise).
     max_width_px : float, optional
         Widest shadow kept (default: a quarter of the image's smaller side).
     rock_model : {"flat", "dome"}
@@ -135,8 +141,12 @@ def detect_rocks(
     if not shadows:
         return []
     if not keep_crater_shadows:
-        highs = _regions(finite & (ratio > 1.2), u_dir, 2)
-        crater_like = {id(s) for s, _, _ in pair_shadows_with_highlights(shadows, highs)}
+        highs = _regions(finite & (ratio > 1.3), u_dir, 2)
+        # a crater wall's highlight is a crescent of about the shadow's size; small
+        # bright facets of rough ground next to a rock's shadow are not
+        big = [sh for sh in shadows if sh.width >= 8]
+        crater_like = {id(sh) for sh, hl, _ in pair_shadows_with_highlights(big, highs)
+                       if len(hl.rows) >= 0.4 * len(sh.rows)}
         shadows = [s for s in shadows if id(s) not in crater_like]
     level = _shadow_level(ratio[finite], shadow_ratio)
     dark = np.clip((1.0 - np.where(finite, ratio, 1.0)) / max(1e-3, 1.0 - level), 0.0, 1.0)
@@ -159,7 +169,7 @@ def detect_rocks(
         lengths = samples.sum(axis=1) * step
         top = np.argsort(lengths)[-2:]
         length = float(lengths[top].mean())
-        if length <= 0.5:
+        if length < min_length_px:
             continue
         height = length * gsd * tan_el / model
         # The rock sits on the sun side of where the shadow begins: take the lines that
