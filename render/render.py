@@ -6,6 +6,10 @@ by the camera (Mitsuba ``direct``), the lidar and the radar (ray casts).
 Sensors render on the frame's **true** pose; the observation's ``meta``
 carries only the navigation pose (:func:`landsafe.render.descent.frame_meta`).
 
+Range limits (Table 1): every sensor's pixel is NaN where the true range
+along its centre ray lies outside the sensor's ``[range_min, range_max]``
+(the camera's counts are 0 there); lidar and radar gate their measured range.
+
 Noise: the root ``seed`` spawns one stream per sensor
 (:data:`landsafe.render.noise.STREAMS`); geometry draws no random numbers, so
 a different seed changes only the noise.
@@ -77,7 +81,7 @@ def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None =
         False = noise-free sensors (no shot/read noise, dropouts, range noise;
         quantisation stays).
     truth : bool
-        Also compute true per-pixel XYZ of the camera and the hazard masks.
+        Also compute the per-pixel hazard masks (true XYZ are always kept).
     vertex_budget, gsd_factor :
         Meshing (see :func:`~landsafe.render.scene.build_scene`).
     scene : FrameScene, optional
@@ -121,17 +125,22 @@ def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None =
         else:
             radiance_b = radiance
         ex = expose(radiance_b, cam, rng=rngs["camera"] if noise else None, exposure_s=t_exp)
-        out["camera"], out["camera_counts"] = ex["image"], ex["counts"]
+        # pixel centre rays: truth points, and the camera's range limits (Table 1)
+        o, d = rays_world(pose, pixel_directions(cam.shape, cam.fov_deg))
+        hits = fs.cast(o, d.reshape(-1, 3), sort=False)
+        r_px = hits.t.reshape(cam.shape)
+        in_range = (r_px >= cam.range_min) & (r_px <= cam.range_max)
+        image = np.where(in_range, ex["image"], np.nan).astype(np.float32)
+        out["camera"], out["camera_counts"] = image, np.where(in_range, ex["counts"], 0).astype(
+            np.uint16)
         meta["sensors"]["camera"].update(exposure_s=ex["exposure_s"],
                                          gain_e_per_count=ex["gain_e_per_count"])
         tr["camera_radiance"] = radiance_b.astype(np.float32)
         tr["camera_blur_px"] = [float(blur[0]), float(blur[1])]
+        pts = hits.points.reshape(*cam.shape, 3)
+        tr["camera_points"] = pts.astype(np.float32)
+        tr["camera_true_range"] = r_px.astype(np.float32)
         if truth:
-            o, d = rays_world(pose, pixel_directions(cam.shape, cam.fov_deg))
-            hits = fs.cast(o, d.reshape(-1, 3), sort=False)
-            pts = hits.points.reshape(*cam.shape, 3)
-            tr["camera_points"] = pts.astype(np.float32)
-            tr["camera_true_range"] = hits.t.reshape(cam.shape).astype(np.float32)
             tr["hazards"]["camera"] = hazard_masks(terrain, pts)
     if "lidar" in active:
         li = render_lidar(fs, pose, rig.lidar, rng=rngs["lidar"] if noise else None)
