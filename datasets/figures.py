@@ -161,8 +161,8 @@ def render_terrain_view(heights: np.ndarray, extent, sun_direction, *, view: str
         horizon, like the paper's figures; ``nadir``: orthographic, north up.
     size : (width, height) pixels
     exaggeration : float, optional
-        Vertical exaggeration; default makes the relief about 12 % of the window
-        side, between 1 and 20.
+        Vertical exaggeration; default makes the relief about 8 % of the window
+        side, between 1 and 10.
     """
     from landsafe.render._mitsuba import mitsuba
 
@@ -174,7 +174,7 @@ def render_terrain_view(heights: np.ndarray, extent, sun_direction, *, view: str
     side = max(x1 - x0, y1 - y0)
     relief = float(np.nanmax(heights) - np.nanmin(heights)) if np.isfinite(heights).any() else 0
     if exaggeration is None:
-        exaggeration = float(np.clip(0.12 * side / relief, 1.0, 20.0)) if relief > 0 else 1.0
+        exaggeration = float(np.clip(0.08 * side / relief, 1.0, 10.0)) if relief > 0 else 1.0
     V, uv, F = _grid_mesh(heights, (x0, x1, y0, y1), exaggeration)
     props = mi.Properties()
     props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb",

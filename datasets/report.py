@@ -301,11 +301,19 @@ def metrics_table(metrics: dict) -> tuple[list[str], list[list[str]]]:
             if d is None:
                 continue
             row = [e, t]
+            prob = d.get("score_is_probability", e in ("bayes", "learned"))
             for key, _, fmt in TABLE_COLUMNS:
                 v = _get(d, key)
-                row.append("—" if v is None else format(int(v) if fmt == "d" else v, fmt))
+                cell = "—" if v is None else format(int(v) if fmt == "d" else v, fmt)
+                if key in ("brier", "ece") and not prob and v is not None:
+                    cell += "*"  # the raw score is not a probability (uncalibrated)
+                row.append(cell)
             rows.append(row)
     return header, rows
+
+
+TABLE_FOOTNOTE = ("* Brier/ECE of a score that is not a probability (fuzzy, evidential and "
+                  "their min/max/avg): uncalibrated; 'cal' = after isotonic calibration on val.")
 
 
 def format_table(metrics: dict) -> str:
@@ -321,6 +329,7 @@ def format_table(metrics: dict) -> str:
             out.append("")
         out.append(line(r))
         last = r[0]
+    out += ["", TABLE_FOOTNOTE]
     return "\n".join(out)
 
 
@@ -406,7 +415,7 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
              "fitted on the validation split. site = the best-scored cell (lander-footprint "
              "margin from unobserved cells and the grid edge) is truly safe, mean over test "
              "frames; 'site rnd' = a random eligible cell (expected value). Unobserved cells "
-             "are excluded and counted.")
+             "are excluded and counted. " + TABLE_FOOTNOTE)
     parts.append(f"<h2>Metrics (test split)</h2><p>{html.escape(notes)}</p>"
                  + _html_table(header, rows))
     md += ["## Metrics (test split)", "", notes, "", _md_table(header, rows), ""]

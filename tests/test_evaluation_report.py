@@ -245,3 +245,14 @@ def test_cli_report_without_metrics_is_one_line_exit_2(tmp_path, capsys):
     assert main(["report", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no metrics.json" in err[0]
+
+
+def test_cli_assess_and_train_bad_paths_one_line(tmp_path, capsys):
+    from landsafe.datasets.cli import main
+
+    assert main(["assess", str(tmp_path), "--model", str(tmp_path / "m.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no meta.json" in err[0]
+    assert main(["train", str(tmp_path), "--out", str(tmp_path / "m.json"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "manifest" in err[0]
