@@ -28,6 +28,7 @@ __all__ = [
     "check_claims",
     "metrics_table",
     "format_table",
+    "fault_table",
     "write_report",
 ]
 
@@ -333,6 +334,31 @@ def format_table(metrics: dict) -> str:
     return "\n".join(out)
 
 
+_FAULT_COLUMNS = (("roc_auc", "ΔAUC"), ("false_safe_rate", "Δfalse-safe"),
+                  ("safe_area_at_99_recall", "Δsafe@99%"), ("brier", "ΔBrier"),
+                  ("site_success", "Δsite"), ("mean_score", "Δmean score"))
+
+
+def fault_table(metrics: dict) -> tuple[list[str], list[list[str]]]:
+    """Fault runs as rows (fault, engine, tier) of metric changes; unchanged tiers left out."""
+    header = ["fault", "engine", "tier"] + [h for _, h in _FAULT_COLUMNS]
+    rows = []
+    for key, f in (metrics.get("faults") or {}).items():
+        sensor = key.split("_")[0]
+        for e in ENGINES:
+            for t in TIERS:
+                d = _get(f, f"delta.{e}.{t}")
+                if d is None or sensor not in _tier_sensors(t):
+                    continue
+                rows.append([key.replace("_", " "), e, t] + [
+                    "—" if d.get(k) is None else f"{d[k]:+.3f}" for k, _ in _FAULT_COLUMNS])
+    return header, rows
+
+
+def _tier_sensors(t: str) -> tuple:
+    return ("radar", "camera", "lidar")[:int(t)]
+
+
 def _md_table(header, rows) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(r) + " |" for r in rows]
@@ -395,7 +421,12 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
              f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
     md = [f"# {title}", ""]
-    info = {k: metrics[k] for k in ("dataset", "model") if k in metrics}
+    info = {k: metrics[k] for k in ("dataset",) if k in metrics}
+    if "model" in metrics:
+        prov = metrics["model"].get("provenance") or {}
+        info["model"] = {"path": metrics["model"].get("path"),
+                         **{k: prov[k] for k in ("recipe", "train_frames", "train_cells",
+                                                 "val_frames", "created") if k in prov}}
     if info:
         parts.append("<h2>Data</h2>" + _html_table(["key", "value"], _kv_rows(info)))
         md += ["## Data", "", _md_table(["key", "value"], _kv_rows(info)), ""]
@@ -419,8 +450,16 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
     parts.append(f"<h2>Metrics (test split)</h2><p>{html.escape(notes)}</p>"
                  + _html_table(header, rows))
     md += ["## Metrics (test split)", "", notes, "", _md_table(header, rows), ""]
-    for key, heading in (("faults", "Sensor faults: metric change (fault - nominal)"),
-                         ("evidential_fault", "Failed sensor: how each engine reacts"),
+    if metrics.get("faults"):
+        fh, fr = fault_table(metrics)
+        fnote = ("Each sensor in turn failed (no data) or degraded (noise x5, 20 % dropouts) "
+                 "on every test frame where it is active; change of each metric, fault minus "
+                 "nominal (tiers where the sensor is off are unchanged and left out).")
+        parts.append("<h2>Sensor faults: metric change (fault - nominal)</h2>"
+                     f"<p>{html.escape(fnote)}</p>" + _html_table(fh, fr))
+        md += ["## Sensor faults: metric change (fault - nominal)", "", fnote, "",
+               _md_table(fh, fr), ""]
+    for key, heading in (("evidential_fault", "Failed sensor: how each engine reacts"),
                          ("evidential_degraded", "Degraded sensor: how each engine reacts"),
                          ("agreement", "Evidential certainty and sensor agreement"),
                          ("timings", "Time per frame"),

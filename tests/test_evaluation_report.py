@@ -256,3 +256,19 @@ def test_cli_assess_and_train_bad_paths_one_line(tmp_path, capsys):
     assert main(["train", str(tmp_path), "--out", str(tmp_path / "m.json"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "manifest" in err[0]
+
+
+def test_fault_table_rows_only_where_the_sensor_is_active(rng):
+    frames = _frames(rng, n=1)
+    nominal = E.aggregate(frames)
+    worse = [E.FrameResult(f.sample, f.tier, {**f.scores, "fuzzy": np.full(f.safe.shape, 0.5)},
+                           f.safe, f.observed) for f in frames]
+    delta = E.fault_summary(nominal, E.aggregate(worse))
+    header, rows = R.fault_table({"faults": {"camera_failed": {"delta": delta}}})
+    assert header[:4] == ["fault", "engine", "tier", "ΔAUC"]
+    tiers = {r[2] for r in rows}
+    assert tiers == {"2", "3"}  # the camera is off in tier 1
+    fuzzy2 = next(r for r in rows if r[1] == "fuzzy" and r[2] == "2")
+    assert fuzzy2[3] == "-0.500"  # perfect (AUC 1) -> constant (AUC 0.5)
+    bayes2 = next(r for r in rows if r[1] == "bayes" and r[2] == "2")
+    assert bayes2[3] == "+0.000"
