@@ -6,9 +6,12 @@ by the camera (Mitsuba ``direct``), the lidar and the radar (ray casts).
 Sensors render on the frame's **true** pose; the observation's ``meta``
 carries only the navigation pose (:func:`landsafe.render.descent.frame_meta`).
 
-Range limits (Table 1): every sensor's pixel is NaN where the true range
-along its centre ray lies outside the sensor's ``[range_min, range_max]``
-(the camera's counts are 0 there); lidar and radar gate their measured range.
+Range limits (Table 1): lidar and radar returns outside ``[range_min,
+range_max]`` (measured range along the ray) are NaN. The camera, a passive
+imager without a range gate, applies its limits (0-8 km) to the frame's
+altitude, consistent with Table 2: above 8 km its image is NaN (counts 0)
+even if listed as active; at 8 km with a tilted boresight its slant ranges
+may exceed 8 km and it still images.
 
 Noise: the root ``seed`` spawns one stream per sensor
 (:data:`landsafe.render.noise.STREAMS`); geometry draws no random numbers, so
@@ -125,14 +128,14 @@ def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None =
         else:
             radiance_b = radiance
         ex = expose(radiance_b, cam, rng=rngs["camera"] if noise else None, exposure_s=t_exp)
-        # pixel centre rays: truth points, and the camera's range limits (Table 1)
         o, d = rays_world(pose, pixel_directions(cam.shape, cam.fov_deg))
-        hits = fs.cast(o, d.reshape(-1, 3), sort=False)
+        hits = fs.cast(o, d.reshape(-1, 3), sort=False)  # pixel centres: truth XYZ
         r_px = hits.t.reshape(cam.shape)
-        in_range = (r_px >= cam.range_min) & (r_px <= cam.range_max)
-        image = np.where(in_range, ex["image"], np.nan).astype(np.float32)
-        out["camera"], out["camera_counts"] = image, np.where(in_range, ex["counts"], 0).astype(
-            np.uint16)
+        # a passive imager has no range gate: its Table-1 limits apply to the altitude
+        on = cam.range_min <= frame.altitude <= cam.range_max
+        image = ex["image"] if on else np.full(cam.shape, np.nan, dtype=np.float32)
+        out["camera"] = image.astype(np.float32)
+        out["camera_counts"] = ex["counts"] if on else np.zeros(cam.shape, dtype=np.uint16)
         meta["sensors"]["camera"].update(exposure_s=ex["exposure_s"],
                                          gain_e_per_count=ex["gain_e_per_count"])
         tr["camera_radiance"] = radiance_b.astype(np.float32)

@@ -181,7 +181,7 @@ def test_sensors_outside_their_range_limits_return_nothing():
     mid = make_frame(nadir_pose([0, 0, 1600.0]), active=("radar", "lidar"))
     obs = render_frame(plane, mid, SMALL, Sun(), seed=0, vertex_budget=BUDGET)
     assert np.isnan(obs.lidar_range).all() and np.isfinite(obs.radar_range).all()
-    # the camera beyond its 8 km limit, even if asked to be active
+    # the camera above its 8 km limit, even if asked to be active
     far = make_frame(nadir_pose([0, 0, 8300.0]), active=("camera",))
     obs = render_frame(plane, far, SMALL, Sun(), seed=0, vertex_budget=BUDGET)
     assert np.isnan(obs.camera).all() and not obs.camera_counts.any()
