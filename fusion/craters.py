@@ -141,7 +141,7 @@ def _interp_axis(t: np.ndarray, n: int, block: int, axis: int) -> np.ndarray:
 @dataclass
 class _Region:
     label: int
-    slices: tuple
+    slices: tuple | None
     rows: np.ndarray  # pixel rows (centres at +0.5 applied later)
     cols: np.ndarray
     u_min: float  # extent along the anti-sun axis, pixels
@@ -161,25 +161,31 @@ class _Region:
 
 
 def _regions(mask: np.ndarray, u_dir: np.ndarray, min_area: int) -> list[_Region]:
-    """Connected regions of ``mask`` with their extents along ``u_dir`` (anti-sun)."""
+    """Connected regions of ``mask`` with their extents along ``u_dir`` (anti-sun).
+
+    8-connected labels; every region's statistics come from one sort of the
+    labelled pixels and ``reduceat`` (no Python loop over the image).
+    """
     lab, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
     if n == 0:
         return []
-    out = []
+    rr, cc = np.nonzero(lab)
+    ll = lab[rr, cc]
+    order = np.argsort(ll, kind="stable")  # row-major order kept inside each label
+    rr, cc, ll = rr[order], cc[order], ll[order]
+    starts = np.flatnonzero(np.r_[True, ll[1:] != ll[:-1]])
+    counts = np.diff(np.r_[starts, len(ll)])
     v_dir = np.array([-u_dir[1], u_dir[0]])
-    for i, sl in enumerate(ndimage.find_objects(lab), start=1):
-        if sl is None:
-            continue
-        rr, cc = np.nonzero(lab[sl] == i)
-        if len(rr) < min_area:
-            continue
-        rr = rr + sl[0].start
-        cc = cc + sl[1].start
-        u = rr * u_dir[0] + cc * u_dir[1]
-        v = rr * v_dir[0] + cc * v_dir[1]
-        out.append(
-            _Region(i, sl, rr, cc, u.min(), u.max(), v.min(), v.max(), u.mean(), v.mean())
-        )
+    u = rr * u_dir[0] + cc * u_dir[1]
+    v = rr * v_dir[0] + cc * v_dir[1]
+    u_min, u_max = np.minimum.reduceat(u, starts), np.maximum.reduceat(u, starts)
+    v_min, v_max = np.minimum.reduceat(v, starts), np.maximum.reduceat(v, starts)
+    cu, cv = np.add.reduceat(u, starts) / counts, np.add.reduceat(v, starts) / counts
+    out = []
+    for k in np.flatnonzero(counts >= min_area):
+        s0, s1 = starts[k], starts[k] + counts[k]
+        out.append(_Region(int(ll[s0]), None, rr[s0:s1], cc[s0:s1], u_min[k], u_max[k],
+                           v_min[k], v_max[k], cu[k], cv[k]))
     return out
 
 

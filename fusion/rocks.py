@@ -141,34 +141,44 @@ def detect_rocks(
     if not shadows:
         return []
     if not keep_crater_shadows:
-        highs = _regions(finite & (ratio > 1.3), u_dir, 2)
         # a crater wall's highlight is a crescent of about the shadow's size; small
         # bright facets of rough ground next to a rock's shadow are not
         big = [sh for sh in shadows if sh.width >= 8]
-        crater_like = {id(sh) for sh, hl, _ in pair_shadows_with_highlights(big, highs)
-                       if len(hl.rows) >= 0.4 * len(sh.rows)}
+        crater_like = set()
+        if big:
+            min_hl = max(2, int(0.4 * min(len(sh.rows) for sh in big)))
+            highs = _regions(finite & (ratio > 1.3), u_dir, min_hl)
+            crater_like = {id(sh) for sh, hl, _ in pair_shadows_with_highlights(big, highs)
+                           if len(hl.rows) >= 0.4 * len(sh.rows)}
         shadows = [s for s in shadows if id(s) not in crater_like]
     level = _shadow_level(ratio[finite], shadow_ratio)
     dark = np.clip((1.0 - np.where(finite, ratio, 1.0)) / max(1e-3, 1.0 - level), 0.0, 1.0)
     tan_el = np.tan(np.radians(float(sun_elevation)))
     model = 1.0 if rock_model == "flat" else 0.5 * (1.0 + np.cos(np.radians(sun_elevation)))
-    rocks = []
     step = 0.25
+    # Lines parallel to the sun direction, 0.5 px apart, across each region (pixel
+    # centres at +0.5), from 1.5 px before its sun-side edge to 1.5 px past its tip;
+    # all regions' samples in one bilinear interpolation call.
+    grids, pts_all = [], []
     for s in shadows:
-        # lines parallel to the sun direction, 0.5 px apart, across the region (pixel
-        # centres at +0.5), from 1.5 px before the sun-side edge to 1.5 px past the tip
         rc = np.c_[s.rows, s.cols] + 0.5
         u = rc @ u_dir
         v = rc @ v_dir
         vs = np.arange(v.min(), v.max() + 1e-9, 0.5)
         ts = np.arange(u.min() - 1.5, u.max() + 1.5 + 1e-9, step)
-        pts = vs[:, None, None] * v_dir + ts[None, :, None] * u_dir  # (nv, nt, 2)
-        samples = ndimage.map_coordinates(
-            dark, [pts[..., 0] - 0.5, pts[..., 1] - 0.5], order=1, mode="constant", cval=0.0
-        )
+        grids.append((vs, ts, float(v.max() - v.min() + 1.0)))
+        pts_all.append((vs[:, None, None] * v_dir + ts[None, :, None] * u_dir).reshape(-1, 2))
+    pts = np.concatenate(pts_all)
+    flat = ndimage.map_coordinates(dark, [pts[:, 0] - 0.5, pts[:, 1] - 0.5], order=1,
+                                   mode="constant", cval=0.0)
+    rocks = []
+    offset = 0
+    for vs, ts, width in grids:
+        samples = flat[offset: offset + len(vs) * len(ts)].reshape(len(vs), len(ts))
+        offset += len(vs) * len(ts)
         lengths = samples.sum(axis=1) * step
-        top = np.argsort(lengths)[-2:]
-        length = float(lengths[top].mean())
+        top2 = np.partition(lengths, len(lengths) - 2)[-2:] if len(lengths) > 1 else lengths
+        length = float(top2.mean())
         if length < min_length_px:
             continue
         height = length * gsd * tan_el / model
@@ -176,11 +186,11 @@ def detect_rocks(
         # run through it (dark length >= 80 % of the longest), their lateral centre and
         # their median start, and step back half the rock's width toward the sun.
         through = lengths >= 0.8 * lengths.max()
-        dark_at = samples[through] > 0.5
-        starts = ts[np.argmax(dark_at, axis=1)]
-        width = float(v.max() - v.min() + 1.0)
-        rock_w = float(vs[through].max() - vs[through].min() + 0.5)
-        centre = vs[through].mean() * v_dir + (np.median(starts) - 0.5 * rock_w) * u_dir
+        starts = np.sort(ts[np.argmax(samples[through] > 0.5, axis=1)])
+        v_through = vs[through]
+        rock_w = float(v_through[-1] - v_through[0] + 0.5)
+        start = starts[len(starts) // 2]
+        centre = v_through.mean() * v_dir + (start - 0.5 * rock_w) * u_dir
         rocks.append(Rock(float(centre[0]), float(centre[1]), float(height), width, length))
     rocks.sort(key=lambda r: -r.height)
     return rocks
