@@ -116,7 +116,7 @@ AUX_LAYERS = {
 }
 
 
-@dataclass
+@dataclass(eq=False)
 class FeatureSet(Mapping):
     """Features of one frame on its safety grid; a mapping of the feature arrays.
 
