@@ -357,20 +357,25 @@ def morton_order(d: np.ndarray) -> np.ndarray:
     return np.argsort(code, kind="stable")
 
 
-@dataclass
 class Hits:
     """Ray-cast results, float64, in input ray order.
 
-    ``t``: range along the (unit) ray, m (NaN = miss); ``points`` (n, 3);
-    ``normals`` (n, 3) geometric (triangle) normals; ``albedo`` (n,) or None;
-    ``prim`` (n,) triangle index (-1 = miss).
+    ``t``: range along the (unit) ray, m (NaN = miss); ``points`` (n, 3)
+    hit points (computed on first access unless given); ``normals`` (n, 3)
+    geometric (triangle) normals; ``albedo`` (n,) or None; ``prim`` (n,)
+    triangle index (-1 = miss).
     """
 
-    t: np.ndarray
-    points: np.ndarray
-    normals: np.ndarray
-    albedo: np.ndarray | None
-    prim: np.ndarray
+    def __init__(self, *, t, normals, albedo, prim, points=None, origins=None,
+                 directions=None):
+        self.t, self.normals, self.albedo, self.prim = t, normals, albedo, prim
+        self._points, self._o, self._d = points, origins, directions
+
+    @property
+    def points(self) -> np.ndarray:
+        if self._points is None:
+            self._points = self._o + self.t[:, None] * self._d
+        return self._points
 
     @property
     def valid(self) -> np.ndarray:
@@ -522,17 +527,22 @@ class FrameScene:
         prim[idx] = np.where(hit_s, prim_s, -1)
         if nrm_s is None:
             return self._refine(origins, directions, prim)
-        t = np.full(n, np.nan)
-        t[idx] = np.where(hit_s, ts, np.nan)
-        nrm = np.full((n, 3), np.nan)
-        nrm[idx] = np.where(hit_s[:, None], nrm_s, np.nan)
+        ts[~hit_s] = np.nan
+        nrm_s[~hit_s] = np.nan
+        if order is None:
+            t, nrm = ts, nrm_s
+        else:
+            t = np.empty(n)
+            t[order] = ts
+            nrm = np.empty((n, 3))
+            nrm[order] = nrm_s
         alb = None
         if self.mesh.albedo is not None:
             alb = np.full(n, np.nan)
             ok = prim >= 0
             alb[ok] = self.face_albedo[prim[ok]]
-        return Hits(t=t, points=origins + t[:, None] * directions, normals=nrm, albedo=alb,
-                    prim=prim)
+        return Hits(t=t, normals=nrm, albedo=alb, prim=prim, origins=origins,
+                    directions=directions)
 
     @property
     def face_albedo(self) -> np.ndarray:
