@@ -107,7 +107,8 @@ def test_report_opens_and_embeds_figures(run, capsys):
     assert len(p.srcs) == len(m["figures"])
     for src in p.srcs:
         assert base64.b64decode(src.split(",", 1)[1])[:4] == b"\x89PNG"
-    assert (run["results"] / "report.md").read_text().count("| learned |") == 3
+    md = (run["results"] / "report.md").read_text().splitlines()
+    assert sum(ln.startswith("| learned |") for ln in md) == 3  # one metrics row per tier
 
 
 def test_assess_one_sample(run, capsys):
