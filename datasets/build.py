@@ -462,9 +462,10 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
     tasks = plan_samples(recipe)
     if on_plan is not None:
         on_plan(tasks)
-    _prepare_root(out, recipe)
+    out.mkdir(parents=True, exist_ok=True)
     report = BuildReport(out=out, planned=len(tasks))
     with _Lock(out / LOCK):
+        _prepare_root(out, recipe)
         lines: dict[str, dict] = {}
         todo: list[SampleTask] = []
         for t in tasks:

@@ -293,3 +293,15 @@ def test_sigkill_halfway_then_rerun_completes(tmp_path):
     clean = tmp_path / "clean"
     build(load_recipe(recipe), clean, workers=0, renderer=FAKE, show_progress=False)
     assert tree_bytes(clean) == tree_bytes(out)
+
+
+def test_a_second_build_into_a_busy_folder_is_refused(tiny, tmp_path):
+    import fcntl
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    with open(out / ".build.lock", "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        with pytest.raises(BuildError, match="another build is writing"):
+            build(tiny, out, workers=0, renderer=FAKE, show_progress=False)
+    assert not (out / "samples").exists()
