@@ -400,8 +400,9 @@ _ROWS = (("fuzzy", "bayes", "evidential"), ("min", "max", "avg", "learned"))
 def _by_tier_axes(n_tiers: int, *, title: str):
     """Axes (2, n_tiers): single engines on the top row, decision fusion below."""
     plt = _plt()
-    fig, axes = plt.subplots(2, n_tiers, figsize=(4.0 * n_tiers, 7.2), squeeze=False)
+    fig, axes = plt.subplots(2, n_tiers, figsize=(4.0 * n_tiers, 7.6), squeeze=False)
     fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(hspace=0.4)
     return fig, axes
 
 
@@ -411,7 +412,9 @@ def _panels(axes, cells):
         for r, row in enumerate(_ROWS):
             chosen = {e: v for e, v in cells[tier].items()
                       if e in row or (r == 1 and all(e not in rw for rw in _ROWS))}
-            yield axes[r, c], tier, chosen
+            ax = axes[r, c]
+            ax.set_title(f"tier {tier}: {('engines', 'decision fusion')[r]}", fontsize=9)
+            yield ax, tier, chosen
 
 
 def figure_roc(path, *, cells: Mapping[str, Mapping[str, tuple]]) -> Path:
@@ -422,7 +425,7 @@ def figure_roc(path, *, cells: Mapping[str, Mapping[str, tuple]]) -> Path:
     cells : {tier: {engine: (scores (n,), safe (n,))}}
     """
     fig, axes = _by_tier_axes(len(cells), title="ROC, unsafe cells as positives")
-    for ax, tier, chosen in _panels(axes, cells):
+    for ax, _tier, chosen in _panels(axes, cells):
         for engine, (s, y) in chosen.items():
             if M.undefined_reason(y):
                 continue
@@ -430,7 +433,6 @@ def figure_roc(path, *, cells: Mapping[str, Mapping[str, tuple]]) -> Path:
             ax.plot(fpr, tpr, color=ENGINE_COLOURS.get(engine), lw=1.2,
                     label=f"{engine} {M.roc_auc(s, y):.3f}")
         ax.plot([0, 1], [0, 1], "k:", lw=0.8)
-        ax.set_title(f"tier {tier}", fontsize=9)
         ax.set_xlabel("safe cells flagged (FPR)")
         ax.set_ylabel("hazard recall (TPR)")
         ax.legend(fontsize=7, loc="lower right", title="AUC", title_fontsize=7)
@@ -442,7 +444,7 @@ def figure_reliability(path, *, cells: Mapping[str, Mapping[str, tuple]], n_bins
     """Reliability diagrams (observed safe fraction against score) per engine and tier."""
     fig, axes = _by_tier_axes(len(cells), title="Reliability (raw scores; fuzzy and evidential "
                               "scores are not probabilities)")
-    for ax, tier, chosen in _panels(axes, cells):
+    for ax, _tier, chosen in _panels(axes, cells):
         for engine, (s, y) in chosen.items():
             if len(s) == 0:
                 continue
@@ -453,7 +455,6 @@ def figure_reliability(path, *, cells: Mapping[str, Mapping[str, tuple]], n_bins
         ax.plot([0, 1], [0, 1], "k:", lw=0.8)
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
-        ax.set_title(f"tier {tier}", fontsize=9)
         ax.set_xlabel("mean score in bin")
         ax.set_ylabel("fraction truly safe")
         ax.legend(fontsize=6, loc="upper left")
