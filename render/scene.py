@@ -264,25 +264,43 @@ def _normals(h, spacing):
 
 
 def build_mesh(terrain, patches, *, with_albedo=True) -> TerrainMesh:
-    """Mesh ``patches`` of ``terrain`` (a nested fine patch cuts a hole in the coarse one)."""
-    verts, norms, faces, albs = [], [], [], []
-    base = 0
+    """Mesh ``patches`` of ``terrain`` (a nested fine patch cuts a hole in the coarse one).
+
+    Along the hole's border the coarse vertices take the fine patch's
+    positions and heights exactly and the fine border vertices between them
+    lie on the straight coarse edges, so the seam has no gap (a T-junction:
+    a ray aimed exactly along the seam line may still slip through).
+    """
     coarse = next((p for p in patches if p.kind == "coarse"), None)
     fine = next((p for p in patches if p.kind == "fine"), None)
-    for p in patches:
-        xx, yy, h = _patch_heights(terrain, p)
+    grids = {}
+    if fine is not None:
+        xx, yy, h = _patch_heights(terrain, fine)
+        if coarse is not None:
+            _stitch_border(h, int(round(coarse.spacing / fine.spacing)))
+        grids["fine"] = (xx, yy, h)
+    if coarse is not None:
+        xx, yy, h = _patch_heights(terrain, coarse)
         keep = None
-        if p.kind == "coarse" and fine is not None:
-            k = int(round(fine.spacing and (p.spacing / fine.spacing)))
-            i0 = int(round((fine.x0 - p.x0) / p.spacing))
-            j0 = int(round((fine.y0 - p.y0) / p.spacing))
-            i1 = i0 + (fine.nx - 1) // k
-            j1 = j0 + (fine.ny - 1) // k
-            keep = np.ones((p.ny - 1, p.nx - 1), dtype=bool)
+        if fine is not None:
+            k = int(round(coarse.spacing / fine.spacing))
+            i0 = int(round((fine.x0 - coarse.x0) / coarse.spacing))
+            j0 = int(round((fine.y0 - coarse.y0) / coarse.spacing))
+            i1, j1 = i0 + (fine.nx - 1) // k, j0 + (fine.ny - 1) // k
+            keep = np.ones((coarse.ny - 1, coarse.nx - 1), dtype=bool)
             keep[j0:j1, i0:i1] = False
-        if p.kind == "fine" and coarse is not None:
-            k = int(round(coarse.spacing / p.spacing))
-            _stitch_border(h, k)
+            fx, fy, fh = grids["fine"]
+            for sl_c, sl_f in (((slice(j0, j1 + 1), i0), (slice(None, None, k), 0)),
+                               ((slice(j0, j1 + 1), i1), (slice(None, None, k), -1)),
+                               ((j0, slice(i0, i1 + 1)), (0, slice(None, None, k))),
+                               ((j1, slice(i0, i1 + 1)), (-1, slice(None, None, k)))):
+                xx[sl_c], yy[sl_c], h[sl_c] = fx[sl_f], fy[sl_f], fh[sl_f]
+        grids["coarse"] = (xx, yy, h, keep)
+    verts, norms, faces, albs = [], [], [], []
+    base = 0
+    for p in patches:
+        xx, yy, h, *rest = grids[p.kind] if p.kind in grids else (*_patch_heights(terrain, p),)
+        keep = rest[0] if rest else None
         verts.append(np.stack([xx.ravel(), yy.ravel(), h.ravel()], 1))
         norms.append(_normals(h, p.spacing).reshape(-1, 3))
         faces.append(_grid_faces(p.nx, p.ny, keep, base))

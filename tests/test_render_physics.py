@@ -277,3 +277,29 @@ def test_new_frames_reuse_compiled_kernels(mi):
         dr.set_flag(dr.JitFlag.KernelHistory, False)
     assert {s for s, _ in per_frame[0]} == {"camera", "lidar"}
     assert per_frame[0] == per_frame[1] == per_frame[2]
+
+
+def test_nested_patches_are_watertight():
+    """Coarse + fine patches (camera footprint nested in the lidar's) leave no gaps."""
+    class Bumps(Plane):
+        def height(self, x, y):
+            return 1.0 + 0.6 * np.sin(np.asarray(x) / 0.9) * np.cos(np.asarray(y) / 1.3)
+
+    terrain = Bumps()  # curved everywhere: the fine border is not on the coarse edges
+    rig = SensorRig.from_mapping({"camera": {"shape": [512, 512]}})
+    pose = nadir_pose([0.4, -0.3, 300.0], yaw=0.3)
+    fs = build_scene(terrain, pose, rig, ("camera", "lidar"), vertex_budget=60_000)
+    kinds = [p.kind for p in fs.mesh.patches]
+    assert kinds == ["coarse", "fine"]
+    fine, coarse = fs.mesh.patches[1], fs.mesh.patches[0]
+    x0, y0, x1, y1 = fine.bbox
+    # a dense grid of rays over a fine-patch corner: both patches and both seams,
+    # at generic positions (a ray exactly on the seam line may still slip through)
+    m = 3 * coarse.spacing
+    gx, gy = np.meshgrid(np.linspace(x0 - m, x0 + m, 300), np.linspace(y1 - m, y1 + m, 300))
+    targets = np.stack([gx.ravel(), gy.ravel(), np.ones(gx.size)], 1)
+    d = targets - pose[:3, 3]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    hits = fs.cast(pose[:3, 3], d)
+    assert hits.valid.all()
+    assert np.max(np.abs(hits.points[:, 2] - 1.0)) < 0.6 + 1e-3
