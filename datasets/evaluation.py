@@ -238,11 +238,12 @@ def agreement_stats(frames: list[FrameResult], *, tiers: Iterable[int] = TIERS) 
       0.5 (each farther than 0.01 from it), *disagree* otherwise;
       ``certainty_agree`` / ``certainty_disagree`` are the mean ``|2 s_e - 1|`` of
       the combined evidential score there (``m_theta_*`` likewise when known);
-    * spread: ``spread = max - min`` of the single-sensor scores of a cell;
-      ``spearman_spread_certainty`` is the rank correlation of spread with
-      ``|2 s_e - 1|`` (negative when certainty falls as the sensors diverge), and
-      ``certainty_low_spread`` / ``certainty_high_spread`` the mean certainty in
-      the lowest and highest third of spread.
+    * conflict: Dempster's conflict ``K`` of the combination (Eq. 14's
+      denominator is ``1 - K``), the engine's own measure of how much the sensors
+      contradict each other; ``spearman_conflict_certainty`` is its rank
+      correlation with ``|2 s_e - 1|`` (negative when certainty falls as the
+      sensors disagree), ``certainty_low_conflict`` / ``certainty_high_conflict``
+      the mean certainty in the lowest and highest third of conflict.
     """
     from scipy.stats import spearmanr
 
@@ -250,7 +251,7 @@ def agreement_stats(frames: list[FrameResult], *, tiers: Iterable[int] = TIERS) 
     for tier in tiers:
         cert = {True: [], False: []}
         theta = {True: [], False: []}
-        spreads, certs, thetas = [], [], []
+        conflicts, certs = [], []
         for f in frames:
             if f.tier != tier or "evidential" not in f.scores or len(f.sensor_scores) < 2:
                 continue
@@ -268,32 +269,27 @@ def agreement_stats(frames: list[FrameResult], *, tiers: Iterable[int] = TIERS) 
                 cert[flag].append(c[mask])
                 if f.m_theta is not None:
                     theta[flag].append(np.asarray(f.m_theta)[mask])
-            two = (has.sum(0) >= 2) & base
-            with np.errstate(invalid="ignore"):
-                spread = np.nanmax(np.where(has, stack, np.nan), axis=0) - np.nanmin(
-                    np.where(has, stack, np.nan), axis=0)
-            spreads.append(spread[two])
-            certs.append(c[two])
-            if f.m_theta is not None:
-                thetas.append(np.asarray(f.m_theta)[two])
-        if not spreads:
-            continue
+            k = f.extra.get("conflict")
+            if k is not None:
+                two = (has.sum(0) >= 2) & base & np.isfinite(k)
+                conflicts.append(np.asarray(k, float)[two])
+                certs.append(c[two])
         cat = lambda v: np.concatenate(v) if v else np.zeros(0)  # noqa: E731
         mean = lambda v: float(np.mean(v)) if v.size else math.nan  # noqa: E731
         ca, cd, ta, td = cat(cert[True]), cat(cert[False]), cat(theta[True]), cat(theta[False])
-        sp, ce, th = cat(spreads), cat(certs), cat(thetas)
+        kk, ce = cat(conflicts), cat(certs)
+        if not (ca.size or cd.size or kk.size):
+            continue
         d = {"certainty_agree": mean(ca), "certainty_disagree": mean(cd),
              "m_theta_agree": mean(ta), "m_theta_disagree": mean(td),
-             "n_agree": int(ca.size), "n_disagree": int(cd.size), "n_cells": int(sp.size)}
-        if sp.size >= 3 and np.ptp(sp) > 0 and np.ptp(ce) > 0:
-            lo, hi = np.quantile(sp, [1 / 3, 2 / 3])
-            d["spearman_spread_certainty"] = float(spearmanr(sp, ce).statistic)
-            d["certainty_low_spread"] = mean(ce[sp <= lo])
-            d["certainty_high_spread"] = mean(ce[sp >= hi])
-            if th.size == sp.size:
-                d["m_theta_low_spread"] = mean(th[sp <= lo])
-                d["m_theta_high_spread"] = mean(th[sp >= hi])
-            d["spread_terciles"] = [float(lo), float(hi)]
+             "n_agree": int(ca.size), "n_disagree": int(cd.size), "n_cells": int(kk.size)}
+        if kk.size >= 3 and np.ptp(kk) > 0 and np.ptp(ce) > 0:
+            lo, hi = np.quantile(kk, [1 / 3, 2 / 3])
+            d["spearman_conflict_certainty"] = float(spearmanr(kk, ce).statistic)
+            d["certainty_low_conflict"] = mean(ce[kk <= lo])
+            d["certainty_high_conflict"] = mean(ce[kk >= hi])
+            d["mean_conflict"] = mean(kk)
+            d["conflict_terciles"] = [float(lo), float(hi)]
         out[str(tier)] = d
     return out
 
@@ -380,6 +376,8 @@ def save_frame(path: str | Path, f: FrameResult) -> None:
     arrays["observed"] = np.asarray(f.observed, bool)
     if f.m_theta is not None:
         arrays["m_theta"] = np.asarray(f.m_theta, np.float32)
+    for k, v in f.extra.items():
+        arrays[f"extra_{k}"] = np.asarray(v, np.float32)
     arrays["tier"] = np.int8(f.tier)
     arrays["margin"] = np.int16(f.margin)
     with atomic_path(path, suffix=".npz") as tmp:
@@ -391,9 +389,10 @@ def load_frame(path: str | Path) -> FrameResult:
     with np.load(path, allow_pickle=False) as z:
         scores = {k[6:]: z[k] for k in z.files if k.startswith("score_")}
         sensors = {k[7:]: z[k] for k in z.files if k.startswith("sensor_")}
+        extra = {k[6:]: z[k] for k in z.files if k.startswith("extra_")}
         return FrameResult(Path(path).stem, int(z["tier"]), scores, z["safe"], z["observed"],
                            int(z["margin"]), z["m_theta"] if "m_theta" in z.files else None,
-                           sensors)
+                           sensors, extra=extra)
 
 
 def _timing_summary(frames: list[FrameResult]) -> dict:
@@ -817,9 +816,10 @@ def _make_figures(out_dir: Path, frames, reps, samples, features, progress) -> t
 def _frame_result(sample, out, margin, *, sensor_scores=None) -> FrameResult:
     from landsafe.datasets.training import _safe_mask
 
+    extra = {"conflict": out.layers["conflict"]} if "conflict" in out.layers else {}
     return FrameResult(sample.id, out.tier, out.scores, _safe_mask(sample.labels),
                        out.observed, margin, out.layers.get("m_theta"),
-                       sensor_scores or {}, dict(out.timings))
+                       sensor_scores or {}, dict(out.timings), extra)
 
 
 def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Path, *,

@@ -141,7 +141,7 @@ def _claim_evidential_agreement(m):
         if not a:
             continue
         ca, cd = _num(a.get("certainty_agree")), _num(a.get("certainty_disagree"))
-        rho = _num(a.get("spearman_spread_certainty"))
+        rho = _num(a.get("spearman_conflict_certainty"))
         n_a, n_d = a.get("n_agree") or 0, a.get("n_disagree") or 0
         sides = math.isfinite(ca) and math.isfinite(cd) and min(n_a, n_d) >= 10
         if not sides and not math.isfinite(rho):
@@ -151,15 +151,13 @@ def _claim_evidential_agreement(m):
         text = f"tier {t}:"
         if sides:
             ok.append(ca > cd)
-            text += (f" certainty |2s-1| {ca:.3f} where the sensors agree ({n_a} cells) vs "
-                     f"{cd:.3f} where they disagree ({n_d} cells);")
+            text += (f" certainty |2s-1| {ca:.3f} where the sensors' claims agree ({n_a} cells) "
+                     f"vs {cd:.3f} where they contradict ({n_d} cells);")
         if math.isfinite(rho):
             ok.append(rho < 0)
-            text += (f" rank correlation of sensor spread with certainty {rho:+.3f} "
-                     f"(certainty {_num(a.get('certainty_low_spread')):.3f} in the lowest "
-                     f"third of spread, {_num(a.get('certainty_high_spread')):.3f} in the "
-                     f"highest; m(Θ) {_num(a.get('m_theta_low_spread')):.3f} vs "
-                     f"{_num(a.get('m_theta_high_spread')):.3f})")
+            text += (f" rank correlation of Dempster's conflict K with certainty {rho:+.3f} "
+                     f"(certainty {_num(a.get('certainty_low_conflict')):.3f} in the lowest "
+                     f"third of K, {_num(a.get('certainty_high_conflict')):.3f} in the highest)")
         flags.append(all(ok))
         parts.append(text)
     return _claim("evidential_agreement",

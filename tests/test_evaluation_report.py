@@ -81,13 +81,26 @@ def test_agreement_and_fault_summaries():
     cam = np.full(shape, 0.8)
     cam[:2] = 0.2  # disagreement in the top half
     ev = np.where(cam > 0.5, 0.95, 0.55)  # certain where they agree
+    conflict = np.where(cam > 0.5, 0.0, 0.5) + np.linspace(0, 0.01, 16).reshape(shape)
     f = E.FrameResult("a", 2, {"evidential": ev, "fuzzy": np.full(shape, 0.7)}, safe, obs,
                       m_theta=np.where(cam > 0.5, 0.05, 0.4),
-                      sensor_scores={"radar": radar, "camera": cam})
+                      sensor_scores={"radar": radar, "camera": cam},
+                      extra={"conflict": conflict})
     a = E.agreement_stats([f])["2"]
     assert a["n_agree"] == 8 and a["n_disagree"] == 8
     assert a["certainty_agree"] == pytest.approx(0.9)
     assert a["certainty_disagree"] == pytest.approx(0.1)
+    assert a["spearman_conflict_certainty"] < -0.5  # more conflict, less certainty
+    assert a["certainty_low_conflict"] == pytest.approx(0.9)
+    def verdict(a):
+        return next(c["verdict"] for c in R.check_claims({"engines": {}, "agreement": {"2": a}})
+                    if c["id"] == "evidential_agreement")
+
+    assert verdict(a) == "supported"  # by the conflict correlation (too few cells per side)
+    no_k = {k: v for k, v in a.items() if "conflict" not in k}
+    assert verdict(no_k) == "undetermined"
+    assert verdict({**no_k, "n_agree": 10, "n_disagree": 10}) == "supported"
+    assert verdict({**a, "spearman_conflict_certainty": 0.3}) == "not supported"
     # failing the camera: vacuous -> the radar's opinion alone, m(theta) up
     g = E.FrameResult("a", 2, {"evidential": np.full(shape, 0.7), "fuzzy": np.full(shape, 0.2)},
                       safe, obs, m_theta=np.full(shape, 0.6))
