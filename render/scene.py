@@ -143,6 +143,7 @@ def sensor_footprints(terrain, pose, rig, active) -> tuple[list[Footprint], floa
         ys = np.linspace(pts[:, 1].min(), pts[:, 1].max(), 33)
         hx, hy = np.meshgrid(xs, ys)
         h = np.asarray(terrain.height(hx, hy), dtype=float)
+        h = h[np.isfinite(h)] if np.isfinite(h).any() else np.array([zc])
         pad = 0.1 * (h.max() - h.min()) + 1.0
         zlo, zhi = min(zlo, h.min() - pad), max(zhi, h.max() + pad)
     rng = float(pose[2, 3] - zc) / max(-pose[2, 2], 0.05)
@@ -254,7 +255,13 @@ def _patch_heights(terrain, p: Patch):
     x = p.x0 + np.arange(p.nx) * p.spacing
     y = p.y0 + np.arange(p.ny) * p.spacing
     xx, yy = np.meshgrid(x, y)
-    return xx, yy, np.asarray(terrain.height(xx, yy), dtype=float).reshape(xx.shape)
+    h = np.asarray(terrain.height(xx, yy), dtype=float).reshape(xx.shape)
+    if not np.isfinite(h).all():
+        x0, y0, x1, y1 = p.bbox
+        raise LandsafeError(
+            f"terrain height is not finite over the sensors' window x = [{x0:.0f}, {x1:.0f}] m, "
+            f"y = [{y0:.0f}, {y1:.0f}] m: the terrain must cover what the sensors see")
+    return xx, yy, h
 
 
 def _normals(h, spacing):

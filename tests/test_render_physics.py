@@ -303,3 +303,14 @@ def test_nested_patches_are_watertight():
     hits = fs.cast(pose[:3, 3], d)
     assert hits.valid.all()
     assert np.max(np.abs(hits.points[:, 2] - 1.0)) < 0.6 + 1e-3
+
+
+def test_terrain_not_covering_the_view_is_a_clear_error():
+    from landsafe.terrain.config import LandsafeError
+
+    class Island(Plane):
+        def height(self, x, y):
+            return np.where(np.abs(np.asarray(x)) < 50.0, 0.0, np.nan)
+
+    with pytest.raises(LandsafeError, match="not finite over the sensors' window"):
+        build_scene(Island(), nadir_pose([0.0, 0.0, 500.0]), SMALL, ("lidar",))
