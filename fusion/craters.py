@@ -39,6 +39,7 @@ __all__ = [
     "crater_map",
     "background_ratio",
     "sun_vector_image",
+    "sun_side_curvature",
 ]
 
 
@@ -229,6 +230,31 @@ def pair_shadows_with_highlights(shadows, highlights, *, max_gap: float = 1.5):
     return pairs
 
 
+def sun_side_curvature(region, u_dir) -> float:
+    """Curvature of a shadow's sun-side edge, normalised by its width.
+
+    For every lateral position across the sun direction, the sun-most pixel of
+    the region; a parabola ``u = g x^2 + ...`` fitted to those (``x`` across,
+    in region widths; ``u`` along the anti-sun direction, in widths) gives
+    ``g``.  A crater's shadow begins at the rim, an arc that bulges toward the
+    sun: ``g > 0`` (about 1 for a circle).  A rock's shadow begins at the
+    rock's terminator or base, wrapped around the lit body: ``g <= 0``.
+    NaN for regions fewer than 5 px wide.
+    """
+    v_dir = np.array([-u_dir[1], u_dir[0]])
+    u = region.rows * u_dir[0] + region.cols * u_dir[1]
+    vb = np.rint(region.rows * v_dir[0] + region.cols * v_dir[1]).astype(np.int64)
+    order = np.argsort(vb, kind="stable")
+    vb, u = vb[order], u[order]
+    starts = np.flatnonzero(np.r_[True, vb[1:] != vb[:-1]])
+    if len(starts) < 5:
+        return float("nan")
+    u_min = np.minimum.reduceat(u, starts)
+    v = vb[starts].astype(np.float64)
+    width = v.max() - v.min() + 1.0
+    return float(np.polyfit((v - v.mean()) / width, u_min / width, 2)[0])
+
+
 def _hull_outline(rows: np.ndarray, cols: np.ndarray, step: float = 0.5) -> np.ndarray | None:
     """Evenly spaced points on the convex hull of the pixels' squares, as (x=col, y=row)."""
     from scipy.spatial import ConvexHull, QhullError
@@ -258,10 +284,11 @@ def detect_craters(
     *,
     shadow_ratio: float = 0.5,
     highlight_ratio: float = 1.2,
-    min_diameter_px: float = 6.0,
+    min_diameter_px: float = 10.0,
     max_diameter_px: float | None = None,
     min_axis_ratio: float = 0.5,
     background_block: int | None = None,
+    min_rim_curvature: float = 0.5,
 ) -> list[Crater]:
     """Detect craters in a camera image by shadow-highlight pairing.
 
@@ -279,12 +306,20 @@ def detect_craters(
     shadow_ratio, highlight_ratio : float
         Thresholds on the image divided by its local background.
     min_diameter_px, max_diameter_px : float
-        Size range of the craters to report, pixels.
+        Size range of the craters to report, pixels.  Below about 10 px a
+        shadow-highlight pair is often a rock's shadow next to the lit face of
+        the next rock, or ground texture.
     min_axis_ratio : float
         Smallest ``b / a`` accepted (rejects slivers).
     background_block : int, optional
         Tile side of the background estimate, pixels (default: 4× the largest
         crater diameter sought, at least 32).
+    min_rim_curvature : float
+        Smallest :func:`sun_side_curvature` of a shadow paired as a crater
+        wall: a crater's shadow starts at its rim, which bulges toward the sun
+        (about 1); a rock's shadow, wrapped around the lit rock, curves the
+        other way.  Without this test a rock's shadow and the lit face of the
+        next rock down-sun pair like a small crater.
 
     Returns
     -------
@@ -305,6 +340,8 @@ def detect_craters(
     shadows = [s for s in shadows if 0.5 * min_diameter_px <= s.width <= max_d]
     found: list[Crater] = []
     for s, hl, score in pair_shadows_with_highlights(shadows, highs):
+        if not sun_side_curvature(s, u_dir) >= min_rim_curvature:  # NaN fails too
+            continue
         rows = np.concatenate([s.rows, hl.rows])
         cols = np.concatenate([s.cols, hl.cols])
         pts = _hull_outline(rows, cols)

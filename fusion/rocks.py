@@ -16,8 +16,9 @@ the estimate is exact; for a rounded rock it reads low by the part of the
 rock between its top and its terminator (``rock_model="dome"`` corrects for a
 hemisphere-like profile, see :func:`detect_rocks`).
 
-Shadows at least 8 px wide that pair with a highlight (background ratio above
-1.3) on their anti-sun side of at least 0.4 of their area are crater walls,
+Shadows at least 8 px wide that pair with a highlight on their anti-sun side
+and whose sun-side edge bulges toward the sun like a rim
+(:func:`~landsafe.fusion.craters.sun_side_curvature` >= 0.5) are crater walls,
 not rocks
 (:func:`landsafe.fusion.craters.pair_shadows_with_highlights`), and are
 dropped unless ``keep_crater_shadows``.
@@ -35,6 +36,7 @@ from landsafe.fusion.craters import (
     _regions,
     background_ratio,
     pair_shadows_with_highlights,
+    sun_side_curvature,
     sun_vector_image,
 )
 from landsafe.terrain.config import ConfigError
@@ -141,15 +143,15 @@ def detect_rocks(
     if not shadows:
         return []
     if not keep_crater_shadows:
-        # a crater wall's highlight is a crescent of about the shadow's size; small
-        # bright facets of rough ground next to a rock's shadow are not
+        # a crater wall's shadow pairs with the far wall's highlight *and* starts at a
+        # rim that bulges toward the sun; a rock's shadow, even when some bright
+        # ground or the next rock's lit face lies down-sun of it, curves the other way
         big = [sh for sh in shadows if sh.width >= 8]
         crater_like = set()
         if big:
-            min_hl = max(2, int(0.4 * min(len(sh.rows) for sh in big)))
-            highs = _regions(finite & (ratio > 1.3), u_dir, min_hl)
-            crater_like = {id(sh) for sh, hl, _ in pair_shadows_with_highlights(big, highs)
-                           if len(hl.rows) >= 0.4 * len(sh.rows)}
+            highs = _regions(finite & (ratio > 1.2), u_dir, 2)
+            crater_like = {id(sh) for sh, _, _ in pair_shadows_with_highlights(big, highs)
+                           if sun_side_curvature(sh, u_dir) >= 0.5}
         shadows = [s for s in shadows if id(s) not in crater_like]
     level = _shadow_level(ratio[finite], shadow_ratio)
     dark = np.clip((1.0 - np.where(finite, ratio, 1.0)) / max(1e-3, 1.0 - level), 0.0, 1.0)

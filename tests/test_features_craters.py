@@ -84,3 +84,26 @@ def test_bad_inputs_raise():
         detect_craters(np.ones((10, 10)), 0.0, 30.0, 0.0)
     with pytest.raises(ConfigError, match="shape"):
         detect_craters(np.ones(10), 0.0, 30.0, 1.0)
+
+
+def test_rock_field_is_not_a_crater_field():
+    """Domes (rocks) in a row along the sun: a shadow next to the next rock's lit face.
+
+    The pair looks like a crater's shadow and far-wall highlight; the shadow's
+    sun-side edge curving around the lit rock (not bulging like a rim) gives it away.
+    """
+    rng = np.random.default_rng(5)
+    n, gsd = 320, 0.2
+    z = np.zeros((n, n))
+    yy, xx = np.mgrid[0:n, 0:n] + 0.5
+    for _ in range(40):
+        r0, c0 = rng.uniform(10, n - 10, 2)
+        rad = rng.uniform(3, 9)
+        z = np.maximum(z, 0.8 * gsd * np.sqrt(np.clip(rad**2 - (yy - r0) ** 2 - (xx - c0) ** 2,
+                                                      0, None)))
+    total_without = 0
+    for az, el in [(30.0, 30.0), (135.0, 25.0), (250.0, 40.0)]:
+        img = shade(z, gsd, az, el)
+        assert len(detect_craters(img, az, el, gsd)) <= 1
+        total_without += len(detect_craters(img, az, el, gsd, min_rim_curvature=-np.inf))
+    assert total_without >= 6  # the curvature test is what removes them
