@@ -8,7 +8,8 @@
 * ``lmeds_vs_ransac``: the same against a per-window loop of scikit-learn's
   ``RANSACRegressor`` timed on a sample of windows and scaled to all of them;
   reported as a speed-up ratio measured in the same run.
-* ``craters_1024``: :func:`detect_craters` on a 1024² shaded crater field.
+* ``craters_1024``: :func:`detect_craters` on a 1024² shaded field of 25
+  rimless bowls (some overlapping), with how many of them were found.
 """
 
 from __future__ import annotations
@@ -162,9 +163,11 @@ def bench_craters_1024() -> dict:
     rng = np.random.default_rng(2)
     z = np.zeros((n, n))
     yy, xx = np.mgrid[0:n, 0:n] + 0.5
+    planted = []
     for _ in range(25):
         r0, c0 = rng.uniform(60, n - 60, 2)
         d = rng.uniform(12, 80)
+        planted.append((r0, c0, d))
         rr = np.hypot(yy - r0, xx - c0) / (0.5 * d)
         inside = rr <= 1
         z[inside] += 0.24 * d * rr[inside] ** 2 - 0.2 * d
@@ -173,7 +176,10 @@ def bench_craters_1024() -> dict:
     with _one_core():
         t = median_time(lambda: detect_craters(img, 40.0, 30.0, gsd), repeat=3)
         found = detect_craters(img, 40.0, 30.0, gsd)
-    return {"median_s": t["median_s"], "n_found": len(found), "n_planted": 25}
+    hits = sum(any(np.hypot(c.row - r0, c.col - c0) < 0.25 * d for c in found)
+               for r0, c0, d in planted)
+    return {"median_s": t["median_s"], "n_detected": len(found), "n_planted": 25,
+            "n_planted_found": int(hits)}
 
 
 BENCHMARKS = {
