@@ -10,8 +10,6 @@ from landsafe.fusion.registration import register_camera, register_range, sensor
 from landsafe.render import frame_grid
 from landsafe.render.geometry import sun_azimuth_in_image
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
-
 
 def _camera_args(obs):
     meta = obs.meta
