@@ -16,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+from landsafe.terrain.config import LandsafeError
+
 __all__ = ["register", "run_benchmarks"]
 
 BENCH_MODULES = (
@@ -42,6 +44,11 @@ def run_benchmarks(only: list[str] | None = None, out: Path | None = None) -> di
 
     from landsafe.datasets.io import atomic_write_text
 
+    stages = sorted({m.split(".")[1] for m in BENCH_MODULES})
+    unknown = sorted(set(only or ()) - set(stages))
+    if unknown:
+        raise LandsafeError(
+            f"--only {','.join(unknown)}: unknown stage; expected some of {', '.join(stages)}")
     suites = {}
     for modname in BENCH_MODULES:
         stage = modname.split(".")[1]

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from landsafe.terrain.config import non_negative_int, positive_int
+
 __all__ = ["register"]
 
 
@@ -77,13 +79,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "rerun to resume after a crash or Ctrl-C.")
     b.add_argument("recipe", help="recipe TOML path or a shipped recipe name (small, paper)")
     b.add_argument("--out", help="dataset folder (default build/datasets/<recipe name>)")
-    b.add_argument("--workers", type=int, default=2,
+    b.add_argument("--workers", type=non_negative_int, default=2,
                    help="local worker processes (0: render in this process; default 2)")
     b.add_argument("--scheduler", default=None,
                    help="tcp://HOST:PORT of a Dask scheduler: render there instead")
-    b.add_argument("--seed", type=int, default=None, help="override the recipe's root seed")
-    b.add_argument("--shard-size", type=int, default=8, help="frames per task (default 8)")
-    b.add_argument("--recycle", type=int, default=16,
+    b.add_argument("--seed", type=non_negative_int, default=None,
+                   help="override the recipe's root seed")
+    b.add_argument("--shard-size", type=positive_int, default=8, help="frames per task (default 8)")
+    b.add_argument("--recycle", type=positive_int, default=16,
                    help="shards a local worker renders before it is replaced (default 16)")
     b.add_argument("--renderer", default=None,
                    help="module:Class of the per-sample renderer (default: Mitsuba)")

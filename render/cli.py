@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 
+from landsafe.terrain.config import non_negative_int
+
 __all__ = ["register"]
 
 #: Mirrors landsafe.render.scene.DEFAULT_VERTEX_BUDGET (kept here so --help needs no numpy).
@@ -66,7 +68,7 @@ def register(sub) -> None:
     rsub = p.add_subparsers(dest="render_command", metavar="SUBCOMMAND")
     rsub.required = True
     f = rsub.add_parser("frame", help="render one frame (EXR + PNG preview)")
-    f.add_argument("--seed", type=int, default=0, help="terrain and descent seed")
+    f.add_argument("--seed", type=non_negative_int, default=0, help="terrain and descent seed")
     f.add_argument("--altitude", type=_altitude, required=True, help="altitude above ground, m")
     f.add_argument("--out", required=True, help="output folder")
     f.add_argument("--spec", default=None, help="terrain spec TOML (default: built-in)")
@@ -74,7 +76,7 @@ def register(sub) -> None:
     f.add_argument("--sun-elevation", type=float, default=30.0, help="degrees (default 30)")
     f.add_argument("--sun-azimuth", type=float, default=135.0,
                    help="degrees clockwise from north (default 135)")
-    f.add_argument("--noise-seed", type=int, default=0, help="sensor noise seed")
+    f.add_argument("--noise-seed", type=non_negative_int, default=0, help="sensor noise seed")
     f.add_argument("--no-noise", action="store_true", help="noise-free sensors")
     f.add_argument("--camera-size", type=int, default=0, help="camera rows = cols (default 1024)")
     f.add_argument("--vertex-budget", type=int, default=DEFAULT_VERTEX_BUDGET,

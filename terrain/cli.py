@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from landsafe.terrain.config import ConfigError
+from landsafe.terrain.config import ConfigError, non_negative_int
 
 __all__ = ["register"]
 
@@ -32,7 +32,7 @@ def _positive_float(text: str) -> float:
 
 
 def _common(p: argparse.ArgumentParser, *, size: float, resolution: int) -> None:
-    p.add_argument("--seed", type=int, default=0, help="terrain seed (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (default 0)")
     p.add_argument("--spec", default=None, help="terrain spec TOML (default: built-in)")
     p.add_argument("--center", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
                    help="window centre in metres (default 0 0)")
@@ -136,7 +136,7 @@ def register(sub) -> None:
     ca = tsub.add_parser("catalogue", help="hazard catalogue as JSON",
                          description="Write the terrain's hazard catalogue (craters, rocks, "
                          "hills, ridges) and its spec as JSON.")
-    ca.add_argument("--seed", type=int, default=0, help="terrain seed (default 0)")
+    ca.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (default 0)")
     ca.add_argument("--spec", default=None, help="terrain spec TOML (default: built-in)")
     ca.add_argument("--out", required=True, help="output .json")
     ca.set_defaults(func=_cmd_catalogue)
