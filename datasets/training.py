@@ -34,6 +34,7 @@ import numpy as np
 
 from landsafe.datasets import metrics as M
 from landsafe.datasets.io import atomic_write_text
+from landsafe.datasets.metrics import ENGINES, SENSORS, SINGLE_ENGINES
 from landsafe.terrain.config import ConfigError, LandsafeError
 
 __all__ = [
@@ -49,9 +50,6 @@ __all__ = [
 
 MODEL_SCHEMA = "landsafe.model"
 MODEL_VERSION = 1
-SINGLE_ENGINES = ("fuzzy", "bayes", "evidential")
-ENGINES = SINGLE_ENGINES + ("min", "max", "avg", "learned")
-SENSORS = ("radar", "camera", "lidar")
 
 
 def progress_bar(enabled: bool = True):
@@ -77,6 +75,13 @@ def frame_inputs(sample) -> tuple:
     meta = getattr(obs, "meta", None) or sample.meta.get("onboard", {})
     lander = sample.meta.get("lander") or {}
     return obs, meta, sample.grid, lander
+
+
+def rock_limit(lander) -> float | None:
+    """``max_rock_height_m`` (metres) of a LanderSpec or its dict; None when it has none."""
+    v = (lander.get("max_rock_height_m") if isinstance(lander, Mapping)
+         else getattr(lander, "max_rock_height_m", None))
+    return None if v is None else float(v)
 
 
 def _safe_mask(labels) -> np.ndarray:
@@ -194,12 +199,18 @@ class OnboardPipeline:
                    evidential=evidential, learned=learned, weights=model.get("weights"))
 
     # stages ----------------------------------------------------------------------------
-    def extract(self, observation, meta: Mapping, grid) -> tuple[dict, dict, np.ndarray, dict]:
-        """Features of the frame's tier, auxiliary layers, the observed mask, detections."""
+    def extract(self, observation, meta: Mapping, grid,
+                lander=None) -> tuple[dict, dict, np.ndarray, dict]:
+        """Features of the frame's tier, auxiliary layers, the observed mask, detections.
+
+        ``lander`` (LanderSpec or its dict, the dataset's: the one its labels use)
+        sets the rock-height limit of f5; without one the default LanderSpec's.
+        """
         from landsafe.fusion import extract_features
 
         tier = int(meta["tier"])
-        return _split_features(extract_features(observation, meta, grid), tier)
+        return _split_features(extract_features(observation, meta, grid,
+                                                rock_height_limit_m=rock_limit(lander)), tier)
 
     @staticmethod
     def context(meta: Mapping, aux: Mapping, lander) -> dict:
@@ -270,7 +281,7 @@ class OnboardPipeline:
     def run(self, observation, meta: Mapping, grid, lander) -> PipelineOutput:
         """The whole onboard chain for one frame (features timed as ``features``)."""
         t = time.perf_counter()
-        features, aux, observed, detections = self.extract(observation, meta, grid)
+        features, aux, observed, detections = self.extract(observation, meta, grid, lander)
         timings = {"features": time.perf_counter() - t}
         ctx = self.context(meta, aux, lander)
         scores, layers = self.assess(features, ctx, observed, timings=timings)
@@ -324,7 +335,7 @@ def _collect_features(samples, pipeline: OnboardPipeline, progress, description)
     task = progress.add_task(description, total=len(samples))
     for sample in samples:
         obs, meta, grid, lander = frame_inputs(sample)
-        feats, aux, observed, _ = pipeline.extract(obs, meta, grid)
+        feats, aux, observed, _ = pipeline.extract(obs, meta, grid, lander)
         out[int(meta["tier"])].append(
             (feats, _safe_mask(sample.labels), observed, pipeline.context(meta, aux, lander)))
         progress.advance(task)
