@@ -33,6 +33,7 @@ import numpy as np
 
 from landsafe.datasets import metrics as M
 from landsafe.datasets.io import atomic_path, atomic_write_text
+from landsafe.datasets.metrics import ENGINES, FUSIONS, SENSORS, SINGLE_ENGINES, TIERS
 from landsafe.terrain.config import LandsafeError
 
 __all__ = [
@@ -56,11 +57,6 @@ __all__ = [
     "evaluate",
 ]
 
-SINGLE_ENGINES = ("fuzzy", "bayes", "evidential")
-FUSIONS = ("min", "max", "avg", "learned")
-ENGINES = SINGLE_ENGINES + FUSIONS
-TIERS = (1, 2, 3)
-SENSORS = ("radar", "camera", "lidar")
 #: Engines whose score is meant as P(safe) (Eq. 13 and the stacked fusion).
 PROBABILISTIC = ("bayes", "learned")
 

@@ -29,6 +29,12 @@ import numpy as np
 from scipy import ndimage
 
 __all__ = [
+    "SINGLE_ENGINES",
+    "FUSIONS",
+    "ENGINES",
+    "TIERS",
+    "TIER_KEYS",
+    "SENSORS",
     "FALSE_SAFE_THRESHOLD",
     "MODERATE_BAND",
     "observed_cells",
@@ -51,6 +57,16 @@ __all__ = [
     "random_site_success",
     "score_metrics",
 ]
+
+#: The three reasoning engines (paper section 4) and the decision fusions (section 5,
+#: Eqs. 16-18, plus the learned stacking): the names used in every results file.
+SINGLE_ENGINES = ("fuzzy", "bayes", "evidential")
+FUSIONS = ("min", "max", "avg", "learned")
+ENGINES = SINGLE_ENGINES + FUSIONS
+#: Sensor tiers as numbers, and as the string keys of ``metrics.json``.
+TIERS = (1, 2, 3)
+TIER_KEYS = tuple(str(t) for t in TIERS)
+SENSORS = ("radar", "camera", "lidar")
 
 #: A cell scored at or above this is declared safe (the "moderately safe" band starts here).
 FALSE_SAFE_THRESHOLD = 0.5

@@ -17,12 +17,13 @@ import math
 from pathlib import Path
 
 from landsafe.datasets.io import atomic_write_text
+from landsafe.datasets.metrics import ENGINES, FUSIONS, SINGLE_ENGINES, TIER_KEYS
 
 __all__ = [
     "ENGINES",
     "SINGLE_ENGINES",
     "FUSIONS",
-    "TIERS",
+    "TIER_KEYS",
     "TABLE_COLUMNS",
     "load_metrics",
     "check_claims",
@@ -32,10 +33,6 @@ __all__ = [
     "write_report",
 ]
 
-SINGLE_ENGINES = ("fuzzy", "bayes", "evidential")
-FUSIONS = ("min", "max", "avg", "learned")
-ENGINES = SINGLE_ENGINES + FUSIONS
-TIERS = ("1", "2", "3")
 
 #: (key in metrics.json, column header, format)
 TABLE_COLUMNS = (
@@ -83,7 +80,7 @@ def _num(v) -> float:
 
 
 def _tiers_with(m: dict, engines, key) -> list[str]:
-    return [t for t in TIERS
+    return [t for t in TIER_KEYS
             if all(math.isfinite(_num(_get(m["engines"], f"{e}.{t}.{key}"))) for e in engines)]
 
 
@@ -136,7 +133,7 @@ def _claim_bayes_contrast(m):
 def _claim_evidential_agreement(m):
     agree = m.get("agreement") or {}
     flags, parts, nums = [], [], {}
-    for t in TIERS:
+    for t in TIER_KEYS:
         a = agree.get(t)
         if not a:
             continue
@@ -295,7 +292,7 @@ def metrics_table(metrics: dict) -> tuple[list[str], list[list[str]]]:
     header = ["engine", "tier"] + [h for _, h, _ in TABLE_COLUMNS]
     rows = []
     for e in ENGINES:
-        for t in TIERS:
+        for t in TIER_KEYS:
             d = _get(metrics.get("engines"), f"{e}.{t}")
             if d is None:
                 continue
@@ -344,7 +341,7 @@ def fault_table(metrics: dict) -> tuple[list[str], list[list[str]]]:
     for key, f in (metrics.get("faults") or {}).items():
         sensor = key.split("_")[0]
         for e in ENGINES:
-            for t in TIERS:
+            for t in TIER_KEYS:
                 d = _get(f, f"delta.{e}.{t}")
                 if d is None or sensor not in _tier_sensors(t):
                     continue

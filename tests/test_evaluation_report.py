@@ -218,9 +218,9 @@ def test_print_table_and_claims(synthetic_results):
 
 def test_claims_flip_with_the_numbers():
     def m(fm, bm, em):
-        eng = {e: {t: {"moderate_share": 0.3, "contrast": 0.5} for t in R.TIERS}
+        eng = {e: {t: {"moderate_share": 0.3, "contrast": 0.5} for t in R.TIER_KEYS}
                for e in R.ENGINES}
-        for t in R.TIERS:
+        for t in R.TIER_KEYS:
             eng["fuzzy"][t]["moderate_share"] = fm
             eng["bayes"][t]["moderate_share"] = bm
             eng["evidential"][t]["moderate_share"] = em
