@@ -33,7 +33,6 @@ A file of another schema or version raises ``ConfigError`` naming what was found
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
@@ -42,6 +41,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError, LandsafeError
 
+from ._modelio import check_schema, read_model, write_model
 from .certainty import apply_observed, context_tier, resolve_context
 
 __all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
@@ -311,7 +311,7 @@ class BayesEngine:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> BayesEngine:
-        _check_schema(data, SCHEMA)
+        check_schema(data, SCHEMA, SCHEMA_VERSION, "bayes model")
         try:
             eng = cls(data["tier"], features=data["features"],
                       var_smoothing=data["var_smoothing"], alpha=data["alpha"],
@@ -334,11 +334,12 @@ class BayesEngine:
         return eng
 
     def save(self, path) -> Path:
-        return _save(path, self.to_dict())
+        return write_model(path, self.to_dict())
 
     @classmethod
     def load(cls, path) -> BayesEngine:
-        return cls.from_dict(_read(path))
+        return cls.from_dict(read_model(path, what="bayes model", schema=SCHEMA,
+                                        version=SCHEMA_VERSION))
 
 
 class TieredBayes:
@@ -386,7 +387,7 @@ class TieredBayes:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> TieredBayes:
-        _check_schema(data, TIERED_SCHEMA)
+        check_schema(data, TIERED_SCHEMA, SCHEMA_VERSION, "tiered bayes model")
         obj = cls({int(t): BayesEngine.from_dict(d) for t, d in data["tiers"].items()})
         for t, m in obj.models.items():
             if m.tier != t:
@@ -395,45 +396,17 @@ class TieredBayes:
         return obj
 
     def save(self, path) -> Path:
-        return _save(path, self.to_dict())
+        return write_model(path, self.to_dict())
 
     @classmethod
     def load(cls, path) -> TieredBayes:
-        return cls.from_dict(_read(path))
+        return cls.from_dict(read_model(path, what="tiered bayes model", schema=TIERED_SCHEMA,
+                                        version=SCHEMA_VERSION))
 
 
 def load_bayes(path):
     """Load a BayesEngine or a TieredBayes JSON file, whichever it holds."""
-    data = _read(path)
+    data = read_model(path, what="bayes model")
     if isinstance(data, Mapping) and data.get("schema") == TIERED_SCHEMA:
         return TieredBayes.from_dict(data)
     return BayesEngine.from_dict(data)
-
-
-def _check_schema(data, schema):
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"model: expected a JSON object with schema {schema!r}, got "
-                          f"{type(data).__name__}")
-    if data.get("schema") != schema:
-        raise ConfigError(f"model: schema {data.get('schema')!r} is not allowed; expected "
-                          f"{schema!r}")
-    if data.get("schema_version") != SCHEMA_VERSION:
-        raise ConfigError(f"model: schema_version {data.get('schema_version')!r} is not "
-                          f"allowed; expected {SCHEMA_VERSION}")
-
-
-def _read(path):
-    try:
-        return json.loads(Path(path).read_text())
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"model {path}: not JSON ({exc})") from None
-    except OSError as exc:
-        raise ConfigError(f"model {path}: cannot read ({exc.strerror})") from None
-
-
-def _save(path, data) -> Path:
-    from landsafe.datasets.io import atomic_write_text
-
-    path = Path(path)
-    atomic_write_text(path, json.dumps(data, indent=1))
-    return path

@@ -10,13 +10,14 @@ on validation cells) is ``method="learned"`` with ``model=LearnedFusion``.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
 from landsafe.terrain.config import ConfigError, LandsafeError
+
+from ._modelio import check_schema, read_model, write_model
 
 __all__ = ["DEFAULT_WEIGHTS", "ENGINES", "LearnedFusion", "decision_fusion"]
 
@@ -153,12 +154,7 @@ class LearnedFusion:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> LearnedFusion:
-        if not isinstance(data, Mapping) or data.get("schema") != SCHEMA or \
-                data.get("schema_version") != SCHEMA_VERSION:
-            got = (data.get("schema"), data.get("schema_version")) if isinstance(data, Mapping) \
-                else type(data).__name__
-            raise ConfigError(f"learned fusion model: schema {got!r} is not allowed; expected "
-                              f"({SCHEMA!r}, {SCHEMA_VERSION})")
+        check_schema(data, SCHEMA, SCHEMA_VERSION, "learned fusion model")
         obj = cls(C=data["C"], engines=data["engines"])
         obj.coef_ = np.asarray(data["coef"], float)
         obj.intercept_ = float(data["intercept"])
@@ -168,16 +164,11 @@ class LearnedFusion:
         return obj
 
     def save(self, path) -> Path:
-        from landsafe.datasets.io import atomic_write_text
-
-        path = Path(path)
-        atomic_write_text(path, json.dumps(self.to_dict(), indent=1))
-        return path
+        """Write the fitted stacking as JSON (atomically); returns the path."""
+        return write_model(path, self.to_dict())
 
     @classmethod
     def load(cls, path) -> LearnedFusion:
-        try:
-            data = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"learned fusion model {path}: not JSON ({exc})") from None
-        return cls.from_dict(data)
+        """Read a file written by :meth:`save`; ConfigError naming the path if it is not one."""
+        return cls.from_dict(read_model(path, what="learned fusion model", schema=SCHEMA,
+                                        version=SCHEMA_VERSION))

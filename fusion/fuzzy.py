@@ -10,12 +10,12 @@ over the sensors that have data in the cell (a sensor with any of its features
 missing in a cell gets beta = 0 there; all sensors missing -> NaN). Membership
 breakpoints and rules are data (``fusion/data/membership.toml``,
 ``fusion/data/fuzzy_rules.toml``). numpy over the whole grid: scikit-fuzzy and
-simpful evaluate one cell at a time and serve as test oracles.
+simpful evaluate one cell at a time and serve as test oracles
+(:mod:`landsafe.fusion.testing`).
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -23,6 +23,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError
 
+from ._modelio import check_schema, read_model, write_model
 from .certainty import (
     active_sensors,
     apply_observed,
@@ -250,12 +251,7 @@ class FuzzyEngine:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> FuzzyEngine:
-        if not isinstance(data, Mapping) or data.get("schema") != SCHEMA:
-            got = data.get("schema") if isinstance(data, Mapping) else type(data).__name__
-            raise ConfigError(f"fuzzy model: schema {got!r} is not allowed; expected {SCHEMA!r}")
-        if data.get("schema_version") != SCHEMA_VERSION:
-            raise ConfigError(f"fuzzy model: schema_version {data.get('schema_version')!r} is "
-                              f"not allowed; expected {SCHEMA_VERSION}")
+        check_schema(data, SCHEMA, SCHEMA_VERSION, "fuzzy model")
         eng = cls(tnorm=data["tnorm"], defuzz=data["defuzz"], rules=data["rules"],
                   membership=data["membership"], camera_mode=data["camera_mode"],
                   camera_points=data["camera_points"], use_certainty=data["use_certainty"],
@@ -264,16 +260,11 @@ class FuzzyEngine:
         return eng
 
     def save(self, path) -> Path:
-        from landsafe.datasets.io import atomic_write_text
-
-        path = Path(path)
-        atomic_write_text(path, json.dumps(self.to_dict(), indent=1))
-        return path
+        """Write the engine as JSON (atomically); returns the path."""
+        return write_model(path, self.to_dict())
 
     @classmethod
     def load(cls, path) -> FuzzyEngine:
-        try:
-            data = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"fuzzy model {path}: not JSON ({exc})") from None
-        return cls.from_dict(data)
+        """Read a file written by :meth:`save`; ConfigError naming the path if it is not one."""
+        return cls.from_dict(read_model(path, what="fuzzy model", schema=SCHEMA,
+                                        version=SCHEMA_VERSION))
