@@ -118,7 +118,7 @@ def bench_fuzzy_vs_oracles(n_oracle: int = 150) -> dict:
     so the engine is timed both in its default mode (weighted centres) and in
     centroid mode (the same method); simpful is the weighted-centres equivalent.
     """
-    from . import oracles
+    from . import testing as oracles
     from .fuzzy import FuzzyEngine
 
     rng = np.random.default_rng(SEED + 1)

@@ -12,7 +12,8 @@ from _engines_helpers import LANDER, META, context, random_features
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from landsafe.fusion import FuzzyEngine, oracles
+from landsafe.fusion import FuzzyEngine
+from landsafe.fusion import testing as oracles
 from landsafe.fusion.membership import DATA_DIR
 from landsafe.terrain.config import ConfigError
 

@@ -1,5 +1,10 @@
 """Reference fuzzy systems built with scikit-fuzzy and simpful, for tests and benchmarks.
 
+Not onboard code: nothing in the onboard chain (features, engines, decision
+fusion) imports this module; ``tests/test_engines_fuzzy.py`` and
+``landsafe.fusion.bench`` do (the benchmark runs from the installed package,
+so the builders live here, once, rather than under ``tests/``).
+
 They are built straight from the data files (``membership.toml``,
 ``fuzzy_rules.toml``) with ``tomllib``, independently of the engine's own
 loaders, and evaluate one cell at a time: oracles, not engines (DESIGN.md).
