@@ -12,7 +12,7 @@ See ``landsafe dataset --help`` for the command line.
 from landsafe.datasets.build import BuildError, BuildReport, build
 from landsafe.datasets.check import CheckReport, check_dataset
 from landsafe.datasets.plan import SampleTask, plan_samples
-from landsafe.datasets.reader import CellLabels, Dataset, Sample, StoredObservation, TorchView
+from landsafe.datasets.reader import CellLabels, Dataset, OnboardObservation, Sample, TorchView
 from landsafe.datasets.reader import open_dataset as open  # noqa: A001
 from landsafe.datasets.recipe import Recipe, load_recipe, shipped_recipes
 from landsafe.datasets.table import cell_table, write_cell_table
@@ -22,7 +22,7 @@ __all__ = [
     "open",
     "Dataset",
     "Sample",
-    "StoredObservation",
+    "OnboardObservation",
     "CellLabels",
     "TorchView",
     "Recipe",

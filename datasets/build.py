@@ -23,6 +23,9 @@ Samples are committed atomically (:func:`~landsafe.datasets.writer.commit_sample
 A build first verifies the sample folders already present against their
 ``SHA256SUMS`` and renders only the missing or corrupt ones. ``manifest.jsonl``
 and ``README.md`` are rewritten at the end from what is on disk.
+A Ctrl-C says how many samples were kept; the summary says when a build
+resumed or left samples missing. ``.build.lock`` (empty, never removed: see
+``_Lock``) keeps two builds out of one folder.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import json
 import os
 import queue as queue_mod
 import shutil
+import sys
 import time
 import traceback
 from collections import Counter
@@ -118,6 +122,7 @@ def manifest_line(task: SampleTask, meta: dict, digest: str) -> dict:
         "altitude_m": meta.get("altitude_m", task.altitude_m),
         "path": task.path,
         "sha256": digest,
+        **({"renderer": meta["renderer"]} if "renderer" in meta else {}),
         **{k: v for k, v in sorted(meta.get("summary", {}).items())},
     }
 
@@ -154,6 +159,7 @@ def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
         res: dict = {"sample": task.sample_id, "path": task.path}
         try:
             data = _renderer(renderer, recipe_map).render(task)
+            data.meta["renderer"] = renderer  # the card names what really rendered it
             files = encode_sample(data)
             if out is not None:
                 commit_terrain_files(out, task.terrain_id, data.terrain_files)
@@ -223,6 +229,18 @@ class BuildReport:
 
 
 class _Lock:
+    """Exclusive ``flock`` on ``<out>/.build.lock``: one build per folder at a time.
+
+    The lock file is never unlinked. Unlinking it after unlocking lets a second
+    builder that already opened the path lock the old, unlinked inode while a
+    third creates a new file at the path and locks that: two builds at once.
+    Unlinking while still holding the lock has the same hole (the second
+    builder opened the old inode before the unlink and gets its lock right
+    after the release), and closing it needs a stat-and-retry loop after every
+    lock. A file that stays is simpler and correct: every builder opens and
+    locks the same inode. It is empty; builds of one recipe leave the same one.
+    """
+
     def __init__(self, path: Path):
         self.path = path
 
@@ -237,8 +255,7 @@ class _Lock:
 
     def __exit__(self, *exc):
         fcntl.flock(self.fh, fcntl.LOCK_UN)
-        self.fh.close()
-        self.path.unlink(missing_ok=True)
+        self.fh.close()  # the file stays: see the class docstring
         return False
 
 
@@ -420,6 +437,27 @@ def _run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler):
             client.close()
 
 
+def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
+                 report, *, workers, scheduler, recycle) -> _Tracker:
+    """Render the missing samples with the chosen backend; the tracker holds the results."""
+    with progress:
+        tid = progress.add_task(f"dataset {recipe.name}", total=len(tasks),
+                                completed=report.skipped, failed=0)
+        tracker = _Tracker(progress, tid, len(todo),
+                           abort_after=min(len(todo), max(3, 2 * max(workers, 1))))
+        if not todo:
+            return tracker
+        if scheduler is not None:
+            _run_dask(shards, recipe_map, renderer, out, tracker, scheduler=scheduler)
+        elif workers <= 0:
+            _run_inline(shards, recipe_map, renderer, out, tracker)
+        else:
+            _run_pool(shards, recipe_map, renderer, out, tracker,
+                      workers=min(workers, len(shards)), recycle=recycle)
+            tracker.progress.refresh()
+    return tracker
+
+
 def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
           renderer: str = DEFAULT_RENDERER, shard_size: int = 8, recycle: int = 16,
           show_progress: bool = True, card: bool = True,
@@ -483,20 +521,15 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
         else:
             report.backend = f"{min(workers, max(1, len(shards)))} local worker process(es)"
         progress = _progress(show_progress, len(tasks), report.skipped)
-        with progress:
-            tid = progress.add_task(f"dataset {recipe.name}", total=len(tasks),
-                                    completed=report.skipped, failed=0)
-            tracker = _Tracker(progress, tid, len(todo),
-                               abort_after=min(len(todo), max(3, 2 * max(workers, 1))))
-            if todo:
-                if scheduler is not None:
-                    _run_dask(shards, recipe_map, renderer, out, tracker, scheduler=scheduler)
-                elif workers <= 0:
-                    _run_inline(shards, recipe_map, renderer, out, tracker)
-                else:
-                    _run_pool(shards, recipe_map, renderer, out, tracker,
-                              workers=min(workers, len(shards)), recycle=recycle)
-                    tracker.progress.refresh()
+        try:
+            tracker = _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
+                         report, workers=workers, scheduler=scheduler, recycle=recycle)
+        except KeyboardInterrupt:
+            # committed samples survive (atomic renames); the rerun verifies and skips them
+            kept = len(list((out / "samples").glob(f"*/*/{SUMS}")))
+            print(f"interrupted: {kept} of {len(tasks)} samples kept in {out}; "
+                  "rerun the same command to resume", file=sys.stderr, flush=True)
+            raise
         for res in tracker.results.values():
             if res["ok"]:
                 lines[res["sample"]] = res["line"]
@@ -528,6 +561,13 @@ def _print_summary(report: BuildReport, console) -> None:
         f"{len(report.failed)} failed) in {report.seconds:.1f} s "
         f"({report.frames_per_minute:.1f} frames/min, {report.backend})")
     console.print(f"  {splits}; {tiers}")
+    missing = report.planned - report.complete
+    if missing:
+        console.print(f"  {missing} sample(s) missing: rerun the same command to resume "
+                      "(finished samples are kept)", highlight=False)
+    elif report.skipped:
+        console.print(f"  resumed: {report.skipped} finished sample(s) were kept, only the "
+                      "missing ones rendered", highlight=False)
     for res in report.failed:
         console.print(f"  [red]failed[/red] {res['sample']} seeds={json.dumps(res['seeds'])}: "
                       f"{res['error']}")

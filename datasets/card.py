@@ -9,12 +9,25 @@ from __future__ import annotations
 from collections import defaultdict
 from pathlib import Path
 
+from landsafe.datasets.build import DEFAULT_RENDERER
 from landsafe.datasets.io import atomic_write_text
 from landsafe.datasets.recipe import SPLITS, Recipe
 
 __all__ = ["render_card", "write_card"]
 
 _HAZARDS = ("slope", "rock", "crater", "roughness")
+#: What the card calls a renderer it knows (``module:Class`` -> words).
+_RENDERER_NAMES = {DEFAULT_RENDERER: "Mitsuba 3 (landsafe.render.render_frame)"}
+
+
+def _renderers(lines: list[dict]) -> tuple[str, str]:
+    """(words for the card, ``--renderer`` option of the rebuild command) from the manifest."""
+    specs = sorted({x.get("renderer") or "" for x in lines}) or [DEFAULT_RENDERER]
+    words = ", ".join(f"{_RENDERER_NAMES[s]}, `{s}`" if s in _RENDERER_NAMES
+                      else f"`{s}`" if s else "a renderer not recorded" for s in specs)
+    option = f" --renderer {specs[0]}" if len(specs) == 1 and specs[0] not in (
+        "", DEFAULT_RENDERER) else ""
+    return words, option
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -59,6 +72,7 @@ def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
         "(no labelled samples)"
 
     r = recipe
+    renderer, renderer_option = _renderers(lines)
     alts = ", ".join(f"{a:g}" for a in sorted(r.descent.altitudes_m, reverse=True)) or \
         "the default trajectory's frames"
     incomplete = "" if len(lines) == planned else (
@@ -69,8 +83,9 @@ def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
 {r.description.strip() or "A landsafe descent dataset."}
 
 Rendered descents over procedural Mars-like terrains: per frame, the radar,
-descent camera and lidar observations (Mitsuba 3), the per-pixel truth and
-the cell-level landing-safety labels of the frame's safety grid.
+descent camera and lidar observations, the per-pixel truth and the
+cell-level landing-safety labels of the frame's safety grid. Rendered by
+{renderer}.
 {incomplete}
 ## Contents
 
@@ -99,7 +114,7 @@ Fraction of safety cells that are safe, and that fail each hazard test
 
 Rebuild (byte-identical for the same recipe and seed):
 
-    landsafe dataset build recipe.toml --out <DIR>
+    landsafe dataset build recipe.toml --out <DIR>{renderer_option}
 
 ## Layout
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from landsafe.datasets.exr import read_exr
 from landsafe.datasets.writer import SUMS, sha256_file, verify_sample_dir
+from landsafe.terrain.config import LandsafeError
 
 __all__ = ["CheckReport", "check_dataset", "check_sample"]
 
@@ -128,13 +129,23 @@ def check_sample(root: Path, line: dict) -> list[str]:
 
 
 def check_dataset(root: str | Path, *, progress: bool = False) -> CheckReport:
-    """Verify every sample of the dataset at ``root`` (see the module docstring)."""
+    """Verify every sample of the dataset at ``root`` (see the module docstring).
+
+    Raises
+    ------
+    LandsafeError
+        If ``root`` is not a dataset folder at all (no such directory, or no
+        ``manifest.jsonl`` in it): a usage error, not a damaged dataset.
+    """
     root = Path(root)
-    report = CheckReport(root=root)
     manifest = root / "manifest.jsonl"
-    if not manifest.exists():
-        report.problems.append(f"{manifest}: missing")
-        return report
+    if not root.is_dir():
+        raise LandsafeError(f"dataset check: {root}: no such directory")
+    if not manifest.is_file():
+        raise LandsafeError(
+            f"dataset check: {root}: not a dataset (no manifest.jsonl; a build writes it "
+            "when it finishes: rerun the build to complete an interrupted one)")
+    report = CheckReport(root=root)
     lines = []
     for i, text in enumerate(manifest.read_text("utf-8").splitlines(), 1):
         if not text.strip():

@@ -95,7 +95,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.set_defaults(func=_build)
 
     c = dsub.add_parser("check", help="verify every sample against the manifest",
-                        description="Exit 1 and name each bad file if anything is wrong.")
+                        description="Exit 1 and name each bad file if anything is wrong; "
+                        "exit 2 if DIR is not a dataset folder.")
     c.add_argument("dir")
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=_check)

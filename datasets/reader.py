@@ -7,9 +7,10 @@
 >>> s.labels.safe.mean(), s.grid.cell
 
 A :class:`Sample` loads its files lazily and caches them. The onboard view
-(``sample.observation``) carries the sensor arrays and the onboard metadata
-like the observation ``render_frame`` returns; ground truth is in
-``sample.truth``, ``sample.labels`` and ``sample.meta["truth"]``.
+(``sample.observation``, an :class:`OnboardObservation`) carries the sensor
+arrays and the onboard metadata of the observation ``render_frame`` returns,
+and nothing else: it has no ``truth`` and no way back to the sample. Ground
+truth is in ``sample.truth``, ``sample.labels`` and ``sample.meta["truth"]``.
 
 PyTorch: a :class:`Dataset` is map-style (``len`` and integer indexing);
 ``ds.torch_view()`` returns one whose items are plain dicts of numpy arrays
@@ -22,7 +23,7 @@ from __future__ import annotations
 import json
 from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
@@ -32,18 +33,25 @@ from landsafe.datasets.exr import read_exr
 from landsafe.datasets.layers import SENSOR_LAYERS, decode_layer, join_truth
 from landsafe.terrain.config import LandsafeError
 
-__all__ = ["open_dataset", "Dataset", "Sample", "StoredObservation", "CellLabels", "TorchView"]
+__all__ = ["open_dataset", "Dataset", "Sample", "OnboardObservation", "CellLabels", "TorchView"]
 
 
-@dataclass
-class StoredObservation:
-    """A stored frame's observation, with the attributes of ``render_frame``'s result.
+@dataclass(frozen=True, slots=True)
+class OnboardObservation:
+    """A stored frame's onboard view: what the spacecraft measured, nothing true.
 
-    ``camera``, ``lidar_range``, ``lidar_intensity``, ``radar_range`` are
-    float32 arrays (NaN = invalid / inactive), ``camera_counts`` uint16 or
-    None, ``radar_waveform`` (rows, cols, n_bins) and ``radar_window_start``
-    or None, ``meta`` the onboard-safe frame metadata. ``truth`` is
-    scoring-only and loaded only when accessed.
+    The fields are those of ``render_frame``'s :class:`landsafe.render.Observation`
+    that onboard code may read (``landsafe.render.observation.ONBOARD_ARRAYS``)
+    plus ``meta``: ``camera``, ``lidar_range``, ``lidar_intensity``,
+    ``radar_range`` float32 arrays (NaN = invalid / inactive),
+    ``camera_counts`` uint16 or None, ``radar_waveform`` (rows, cols, n_bins)
+    and ``radar_window_start`` or None, ``meta`` the onboard-safe frame
+    metadata (``meta.json["onboard"]``).
+
+    There is no ``truth`` attribute and no reference back to the sample or
+    its folder (frozen, slotted: none can be attached), so fusion code handed
+    this object cannot reach the truth layers. Evaluation code reads truth
+    from ``Sample.truth``.
     """
 
     camera: np.ndarray
@@ -54,29 +62,12 @@ class StoredObservation:
     meta: dict
     radar_waveform: np.ndarray | None = None
     radar_window_start: np.ndarray | None = None
-    _truth: Callable[[], dict] = field(repr=False, default=dict)
-
-    @property
-    def truth(self) -> dict:
-        return self._truth()
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Onboard sensor arrays by name (``None`` entries left out)."""
-        names = ("camera", "camera_counts", "lidar_range", "lidar_intensity", "radar_range",
-                 "radar_waveform", "radar_window_start")
-        return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
+        from landsafe.render.observation import ONBOARD_ARRAYS  # lazy: render imports are slow
 
-    def truth_arrays(self) -> dict[str, np.ndarray]:
-        """Truth arrays by flat name (``hazards`` flattened to ``<sensor>_<kind>``)."""
-        out = {}
-        for k, v in self.truth.items():
-            if isinstance(v, np.ndarray):
-                out[k] = v
-            elif k == "hazards":
-                for sensor, masks in v.items():
-                    for kind, m in masks.items():
-                        out[f"{sensor}_{kind}"] = m
-        return out
+        return {k: getattr(self, k) for k in ONBOARD_ARRAYS if getattr(self, k) is not None}
 
 
 class CellLabels:
@@ -157,12 +148,13 @@ class Sample:
         return sorted(self.meta["layers"])
 
     @cached_property
-    def observation(self) -> StoredObservation:
-        """Sensor arrays and onboard meta (what onboard code may use)."""
+    def observation(self) -> OnboardObservation:
+        """Sensor arrays and onboard meta: the input of onboard code (no truth in it)."""
         arrays: dict = {}
         for stem, attr, channel, _ in SENSOR_LAYERS:
             arrays[attr] = self.layer(stem).get(channel) if stem in self.meta["layers"] else None
-        return StoredObservation(meta=self.meta["onboard"], _truth=lambda: self.truth, **arrays)
+        onboard = {k: v for k, v in self.meta["onboard"].items() if k != "truth"}
+        return OnboardObservation(meta=onboard, **arrays)
 
     @cached_property
     def truth(self) -> dict:

@@ -6,7 +6,8 @@ through :func:`landsafe.datasets.renderer.assemble_sample`), so the build
 machinery (pool, Dask, resume, checksums) can be tested in seconds. Its
 output depends only on the task's seeds, like a real renderer's must.
 ``LANDSAFE_FAKE_DELAY_S`` makes each sample take that long (kill tests);
-``LANDSAFE_FAKE_FAIL`` lists sample ids that raise.
+``LANDSAFE_FAKE_FAIL`` lists sample ids that raise; ``LANDSAFE_FAKE_INTERRUPT``
+names one that raises KeyboardInterrupt (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -57,6 +58,8 @@ class FakeRenderer:
             time.sleep(delay)
         if task.sample_id in os.environ.get("LANDSAFE_FAKE_FAIL", "").split(","):
             raise RuntimeError("synthetic failure")
+        if task.sample_id == os.environ.get("LANDSAFE_FAKE_INTERRUPT"):
+            raise KeyboardInterrupt  # as if the user pressed Ctrl-C while this one rendered
         seeds = task.seeds()
         rng = np.random.default_rng(seeds["frame"]["seed"])
         tier = tier_of_altitude(task.altitude_m)

@@ -305,3 +305,93 @@ def test_a_second_build_into_a_busy_folder_is_refused(tiny, tmp_path):
         with pytest.raises(BuildError, match="another build is writing"):
             build(tiny, out, workers=0, renderer=FAKE, show_progress=False)
     assert not (out / "samples").exists()
+
+
+def test_check_of_a_folder_that_is_no_dataset_is_a_usage_error(tmp_path, capsys):
+    from landsafe.datasets.cli import main
+
+    for where in (tmp_path / "nonexistent", tmp_path):  # no folder; a folder, no manifest
+        assert main(["dataset", "check", str(where), "--quiet"]) == 2
+        out, err = capsys.readouterr()
+        assert out == "" and err.count("\n") == 1, (out, err)
+        assert err.startswith("landsafe: error: ") and str(where) in err
+
+
+def test_the_build_lock_file_is_one_inode_for_every_builder(tmp_path):
+    import fcntl
+
+    from landsafe.datasets.build import _Lock
+
+    path = tmp_path / ".build.lock"
+    with _Lock(path):
+        late = open(path, "a")  # a second builder opens the file while the first holds it
+    try:
+        fcntl.flock(late, fcntl.LOCK_EX | fcntl.LOCK_NB)  # ...and gets it once released
+        # a third builder must now be refused: it has to lock the very same file
+        with pytest.raises(BuildError, match="another build is writing"), _Lock(path):
+            pass
+    finally:
+        late.close()
+
+
+def test_the_onboard_observation_cannot_reach_truth(built, monkeypatch):
+    import dataclasses
+    import gc
+
+    from landsafe.datasets.reader import OnboardObservation, Sample
+    from landsafe.render.observation import ONBOARD_ARRAYS
+
+    out, _ = built
+    s = lds.open(out).tier(3)[0]
+    read = []
+    orig = Sample.layer
+    monkeypatch.setattr(Sample, "layer", lambda self, stem: read.append(stem) or orig(self, stem))
+    o = s.observation
+    assert isinstance(o, OnboardObservation)
+    assert [f.name for f in dataclasses.fields(o)] == [
+        "camera", "camera_counts", "lidar_range", "lidar_intensity", "radar_range", "meta",
+        "radar_waveform", "radar_window_start"]
+    assert set(ONBOARD_ARRAYS) | {"meta"} == {f.name for f in dataclasses.fields(o)}
+    assert not hasattr(o, "truth") and not hasattr(o, "__dict__")
+    with pytest.raises((AttributeError, TypeError)):
+        o.truth = {}  # nothing can be attached to it either
+    assert "truth" not in o.meta and "pose" not in o.meta
+    # nothing it holds leads back to the sample (whose .truth loads the truth files)
+    assert not any(isinstance(r, Sample) or (callable(r) and not isinstance(r, type))
+                   for r in gc.get_referents(o))
+    assert set(o.arrays()) == {k for k in ONBOARD_ARRAYS if getattr(o, k) is not None}
+    assert not [stem for stem in read if stem.startswith("truth")]
+    assert s.truth["camera_points"].shape == (16, 16, 3)  # truth stays on the sample
+
+
+def test_onboard_arrays_follow_the_render_definition(built, monkeypatch):
+    import landsafe.render.observation as render_obs
+
+    out, _ = built
+    o = lds.open(out).tier(3)[0].observation
+    monkeypatch.setattr(render_obs, "ONBOARD_ARRAYS", ("lidar_range", "radar_range"))
+    assert list(o.arrays()) == ["lidar_range", "radar_range"]
+
+
+def test_the_card_names_the_renderer_that_was_used(built):
+    out, _ = built
+    card = (out / "README.md").read_text()
+    assert "Mitsuba" not in card
+    assert "Rendered by\n`_datasets_helpers:FakeRenderer`" in card
+    assert f"--out <DIR> --renderer {FAKE}\n" in card
+    line = json.loads((out / "manifest.jsonl").read_text().splitlines()[0])
+    assert line["renderer"] == FAKE
+
+
+def test_ctrl_c_says_what_was_kept_and_the_rerun_resumes(tiny, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "ctrl-c"
+    fifth = plan_samples(tiny)[4].sample_id
+    monkeypatch.setenv("LANDSAFE_FAKE_INTERRUPT", fifth)
+    with pytest.raises(KeyboardInterrupt):
+        build(tiny, out, workers=0, renderer=FAKE, show_progress=False)
+    err = capsys.readouterr().err
+    assert f"interrupted: 4 of 12 samples kept in {out}; rerun the same command to resume" in err
+    monkeypatch.delenv("LANDSAFE_FAKE_INTERRUPT")
+    report = build(tiny, out, workers=0, renderer=FAKE, show_progress=True)
+    assert (report.skipped, report.rendered) == (4, 8)
+    assert "resumed: 4 finished sample(s) were kept" in capsys.readouterr().out

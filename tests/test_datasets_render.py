@@ -43,6 +43,9 @@ def built(recipe, tmp_path_factory):
 def test_real_build_checks_clean_and_covers_every_tier(built):
     rep = lds.check_dataset(built)
     assert rep.ok, rep.problems
+    card = (built / "README.md").read_text()
+    assert "Rendered by\nMitsuba 3 (landsafe.render.render_frame)" in card
+    assert "--out <DIR>\n" in card  # the default renderer needs no --renderer to rebuild
     ds = lds.open(built)
     assert len(ds) == 3
     assert {s.tier for s in ds} == {1, 2, 3}
