@@ -8,11 +8,15 @@ the whole module stays within about a minute and a half on two cores.
 import base64
 import json
 import math
+import shutil
 from html.parser import HTMLParser
 
+import numpy as np
 import pytest
 
+from landsafe.datasets import training as T
 from landsafe.datasets.cli import main
+from landsafe.datasets.reader import open_dataset
 
 pytestmark = pytest.mark.slow
 
@@ -73,6 +77,7 @@ def test_metrics_every_engine_tier_metric_finite(run):
                                               "min_conservative", "evidential_failure_unknown"}
     # per-frame grids: one npz per test frame
     assert len(list((run["results"] / "frames").glob("*.npz"))) == 3
+    assert m["dataset"]["frames_per_tier"] == {"1": 1, "2": 1, "3": 1}
 
 
 def test_evidential_failed_sensor_measured(run):
@@ -128,3 +133,103 @@ def test_model_json_and_bad_model(run, tmp_path, capsys):
     assert main(["evaluate", str(run["dataset"]), "--model", str(bad), "--out",
                  str(tmp_path / "r"), "--quiet"]) == 2
     assert "schema" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------- the pipeline never reads truth
+class _Trap(AssertionError):
+    pass
+
+
+class _NoTruthMeta(dict):
+    """meta.json without its "truth" key; asking for it raises."""
+
+    def __init__(self, meta):
+        super().__init__({k: v for k, v in meta.items() if k != "truth"})
+
+    def __getitem__(self, key):
+        if key == "truth":
+            raise _Trap("onboard code read meta['truth']")
+        return super().__getitem__(key)
+
+    def get(self, key, default=None):
+        if key == "truth":
+            raise _Trap("onboard code read meta.get('truth')")
+        return super().get(key, default)
+
+
+class _NoTruthObservation:
+    """The stored observation; any truth attribute raises."""
+
+    def __init__(self, obs):
+        self._obs = obs
+
+    def __getattr__(self, name):
+        if "truth" in name:
+            raise _Trap(f"onboard code read observation.{name}")
+        return getattr(self._obs, name)
+
+
+class _NoTruthSample:
+    """A dataset sample whose truth, labels and meta["truth"] raise when read."""
+
+    def __init__(self, sample):
+        self.id, self.grid = sample.id, sample.grid
+        self.meta = _NoTruthMeta(sample.meta)
+        self.observation = _NoTruthObservation(sample.observation)
+
+    @property
+    def truth(self):
+        raise _Trap("onboard code read sample.truth")
+
+    @property
+    def labels(self):
+        raise _Trap("onboard code read sample.labels")
+
+
+def _scores(pipeline, sample):
+    return pipeline.run(*T.frame_inputs(sample)).scores
+
+
+def test_onboard_pipeline_never_reads_truth(run):
+    pipeline = T.OnboardPipeline.from_model(T.load_model(run["model"]))
+    samples = list(open_dataset(run["dataset"]).split("test"))
+    assert {s.tier for s in samples} == {1, 2, 3}
+    for s in samples:
+        trapped = _NoTruthSample(s)
+        with pytest.raises(_Trap):  # the trap is armed
+            trapped.meta["truth"]
+        obs, meta, grid, lander = T.frame_inputs(trapped)
+        out = pipeline.run(obs, meta, grid, lander)               # run (evaluate, assess)
+        ref = _scores(pipeline, s)
+        ctx = pipeline.context(meta, out.aux, lander)
+        again, _ = pipeline.assess(out.features, ctx, out.observed)  # assess alone
+        pipeline.sensor_scores(out.features, ctx)
+        for e, v in ref.items():
+            np.testing.assert_array_equal(out.scores[e], v, err_msg=e)
+            np.testing.assert_array_equal(again[e], v, err_msg=e)
+
+
+def test_altered_true_pose_leaves_scores_unchanged(run, tmp_path):
+    """A frame whose stored true pose is moved 40 m and turned scores exactly the same."""
+    pipeline = T.OnboardPipeline.from_model(T.load_model(run["model"]))
+    for s in open_dataset(run["dataset"]).split("test"):
+        if s.tier != 3:
+            continue
+        copy = tmp_path / s.path.name
+        shutil.copytree(s.path, copy)
+        meta = json.loads((copy / "meta.json").read_text())
+        pose = np.asarray(meta["truth"]["pose"], float)
+        c, n = np.cos(0.3), np.sin(0.3)
+        pose[:3, :3] = np.array([[c, -n, 0], [n, c, 0], [0, 0, 1]]) @ pose[:3, :3]
+        pose[:3, 3] += (40.0, -25.0, 10.0)
+        meta["truth"]["pose"] = pose.tolist()
+        (copy / "meta.json").write_text(json.dumps(meta))
+        altered = T.open_sample(copy)
+        assert not np.allclose(altered.truth["pose"], s.truth["pose"])  # the change took
+        ref, got = _scores(pipeline, s), _scores(pipeline, altered)
+        assert np.isfinite(ref["fuzzy"]).any()
+        for e, v in ref.items():
+            np.testing.assert_array_equal(got[e], v, err_msg=e)
+        break
+    else:
+        pytest.fail("no tier-3 test frame")
