@@ -380,18 +380,25 @@ def _suppress_overlaps(craters: list[Crater]) -> list[Crater]:
     return kept
 
 
-def crater_map(craters, shape) -> np.ndarray:
+def crater_map(craters, shape, *, margin_px=0.0) -> np.ndarray:
     """Rasterise ellipses into a Boolean map (paper Eq. 4).
 
     Pixel ``(r, c)`` (centre ``(r+0.5, c+0.5)``) is set when ``v^T v <= 1`` with
-    ``v = [x / a, y / b]`` in the crater's rotated, translated frame.
+    ``v = [x / a', y / b']`` in the crater's rotated, translated frame, where
+    ``a' = a + margin_px``, ``b' = b + margin_px`` (pixels; a scalar or one value
+    per crater).  A margin of the lander footprint radius marks every pixel
+    where a lander centred there would reach inside the rim; ``margin_px = 0``
+    is Eq. 4 literally.
     """
     out = np.zeros(shape, dtype=bool)
-    for c in craters:
-        r0 = int(max(0, np.floor(c.row - c.a - 1)))
-        r1 = int(min(shape[0], np.ceil(c.row + c.a + 1)))
-        c0 = int(max(0, np.floor(c.col - c.a - 1)))
-        c1 = int(min(shape[1], np.ceil(c.col + c.a + 1)))
+    margins = np.broadcast_to(np.asarray(margin_px, dtype=float), (len(craters),))
+    for c, m in zip(craters, margins, strict=True):
+        m = max(0.0, float(m))
+        a, b = c.a + m, c.b + m
+        r0 = int(max(0, np.floor(c.row - a - 1)))
+        r1 = int(min(shape[0], np.ceil(c.row + a + 1)))
+        c0 = int(max(0, np.floor(c.col - a - 1)))
+        c1 = int(min(shape[1], np.ceil(c.col + a + 1)))
         if r0 >= r1 or c0 >= c1:
             continue
         yy, xx = np.mgrid[r0:r1, c0:c1] + 0.5
@@ -399,5 +406,5 @@ def crater_map(craters, shape) -> np.ndarray:
         ct, st = np.cos(c.theta), np.sin(c.theta)
         x = dx * ct + dy * st  # Eq. 4: rotate by theta, translate by the centre
         y = -dx * st + dy * ct
-        out[r0:r1, c0:c1] |= (x / c.a) ** 2 + (y / c.b) ** 2 <= 1.0
+        out[r0:r1, c0:c1] |= (x / a) ** 2 + (y / b) ** 2 <= 1.0
     return out

@@ -348,8 +348,20 @@ def _rocks_at_their_range(rocks, s, brange, geo, gsd):
                                                                                 strict=True)]
 
 
+def _margin_px(detections, s, brange, geo, margin_m):
+    """``margin_m`` in pixels at each detection (the gsd of its registered range)."""
+    if not detections or margin_m <= 0:
+        return 0.0
+    nb_r, nb_c = brange.shape
+    br = np.clip((np.array([d.row for d in detections]) // s).astype(int), 0, nb_r - 1)
+    bc = np.clip((np.array([d.col for d in detections]) // s).astype(int), 0, nb_c - 1)
+    gsd = brange[br, bc] * geo.pitch_rad
+    fallback = float(np.nanmedian(brange)) * geo.pitch_rad
+    return margin_m / np.where(np.isfinite(gsd) & (gsd > 0), gsd, fallback)
+
+
 def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, observed_by, info,
-                   *, stride, rock_height_limit_m):
+                   *, stride, rock_height_limit_m, hazard_margin_m):
     """f3, f4, f5 and the camera's aux layers, written into ``out`` / ``aux``.
 
     Camera pixels are registered in ``s × s`` blocks (the block centre's ray),
@@ -400,13 +412,17 @@ def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, ob
     craters, rocks = [], []
     if "craters" in wanted:
         craters = detect_craters(img, az, el, gsd)
-        out["craters"] = cells.any(_blocks(crater_map(craters, img.shape), s, "any"))  # Eq. 4
+        cmap = crater_map(craters, img.shape,
+                          margin_px=_margin_px(craters, s, brange, geo, hazard_margin_m))
+        out["craters"] = cells.any(_blocks(cmap, s, "any"))  # Eq. 4 (+ footprint margin)
         info["n_craters"] = len(craters)
     if "rocks" in wanted:
         rocks = detect_rocks(img, az, el, gsd)
         rocks = _rocks_at_their_range(rocks, s, brange, geo, gsd)
-        m = _blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m), s, "any")
-        out["rocks"] = cells.any(m)  # Eq. 5
+        m = _blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m,
+                             margin_px=_margin_px(rocks, s, brange, geo, hazard_margin_m)),
+                    s, "any")
+        out["rocks"] = cells.any(m)  # Eq. 5 (+ footprint margin)
         rh = np.zeros(m.shape)
         for r in rocks:
             br = int(np.clip(r.row // s, 0, m.shape[0] - 1))
@@ -417,6 +433,19 @@ def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, ob
     return craters, rocks
 
 
+def _lander_spec(lander):
+    """A LanderSpec from None (defaults), a LanderSpec or its (possibly partial) dict."""
+    from landsafe.terrain import LanderSpec
+
+    if lander is None:
+        return LanderSpec()
+    if isinstance(lander, LanderSpec):
+        return lander
+    if isinstance(lander, Mapping):
+        return LanderSpec.from_mapping(dict(lander))
+    raise ConfigError(f"lander = {lander!r}: expected a LanderSpec, its dict or None")
+
+
 def extract_features(
     observation,
     frame_meta: dict,
@@ -424,6 +453,8 @@ def extract_features(
     *,
     features: tuple[str, ...] | None = None,
     rock_height_limit_m: float | None = None,
+    lander=None,
+    hazard_margin_m: float | None = None,
     lidar_window: int = 9,
     n_subsets: int = 30,
     seed: int = 0,
@@ -444,7 +475,17 @@ def extract_features(
         Features to return; default the frame tier's Table 3 subset
         (:data:`FEATURES_BY_TIER`).  Any of :data:`ALL_FEATURES` may be asked for.
     rock_height_limit_m : float, optional
-        Rocks taller than this set f5 (default: ``LanderSpec().max_rock_height_m``).
+        Rocks taller than this set f5 (default: ``lander.max_rock_height_m``).
+    lander : LanderSpec or its dict, optional
+        The lander's own limits (onboard knowledge; default ``LanderSpec()``):
+        the rock-height limit and the footprint that the hazard margin uses.
+    hazard_margin_m : float, optional
+        Widening of the f4 / f5 hazard maps, metres on the ground: each
+        detected rock disk / crater ellipse grows by this much, so the maps mark
+        every cell from which a lander would touch the hazard (the ground truth's
+        rule: hazard centre within footprint radius + hazard radius).  Default:
+        the lander's footprint radius, ``footprint_diameter_m / 2``; 0 gives
+        Eqs. 4-5 literally (only the cells under the detections).
     lidar_window : int
         Odd LMedS window side, lidar points.
     n_subsets, seed :
@@ -469,10 +510,14 @@ def extract_features(
     bad = [f for f in wanted if f not in ALL_FEATURES]
     if bad:
         raise ConfigError(f"features: {bad[0]!r} unknown; allowed: {', '.join(ALL_FEATURES)}")
+    spec = _lander_spec(lander)
     if rock_height_limit_m is None:
-        from landsafe.terrain import LanderSpec
-
-        rock_height_limit_m = float(LanderSpec().max_rock_height_m)
+        rock_height_limit_m = float(spec.max_rock_height_m)
+    if hazard_margin_m is None:
+        hazard_margin_m = 0.5 * float(spec.footprint_diameter_m)
+    hazard_margin_m = float(hazard_margin_m)
+    if not (np.isfinite(hazard_margin_m) and hazard_margin_m >= 0):
+        raise ConfigError(f"hazard_margin_m = {hazard_margin_m!r}: expected metres >= 0")
     need = {FEATURE_SENSOR[f] for f in wanted}
 
     out = {f: _nan(grid) for f in ALL_FEATURES}
@@ -530,7 +575,8 @@ def extract_features(
     if camera is not None and camera.ndim == 2 and np.isfinite(camera).any():
         craters_found, rocks_found = _camera_layers(
             camera, meta, grid, lidar, radar, plane, wanted, out, aux, observed_by, info,
-            stride=camera_stride, rock_height_limit_m=rock_height_limit_m)
+            stride=camera_stride, rock_height_limit_m=rock_height_limit_m,
+            hazard_margin_m=hazard_margin_m)
 
     for s_name, mask in observed_by.items():
         aux[f"observed_{s_name}"] = mask.astype(np.float64)

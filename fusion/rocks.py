@@ -198,16 +198,21 @@ def detect_rocks(
     return rocks
 
 
-def rock_map(rocks, shape, *, min_height: float = 0.0) -> np.ndarray:
+def rock_map(rocks, shape, *, min_height: float = 0.0, margin_px=0.0) -> np.ndarray:
     """Boolean map of the pixels covered by rocks taller than ``min_height`` (Eq. 5).
 
-    Each rock covers a disk of diameter ``width_px`` around its centre.
+    Each rock covers a disk of diameter ``width_px`` around its centre, widened
+    by ``margin_px`` (pixels; a scalar or one value per rock): with the lander
+    footprint radius as the margin, the map marks every pixel where a lander
+    centred there would touch the rock (see :func:`extract_features`'s
+    ``hazard_margin_m``).  ``margin_px = 0`` is Eq. 5 literally.
     """
     out = np.zeros(shape, dtype=bool)
-    for r in rocks:
+    margins = np.broadcast_to(np.asarray(margin_px, dtype=float), (len(rocks),))
+    for r, m in zip(rocks, margins, strict=True):
         if r.height <= min_height:
             continue
-        rad = max(0.5, 0.5 * r.width_px)
+        rad = max(0.5, 0.5 * r.width_px) + max(0.0, float(m))
         r0, r1 = int(max(0, np.floor(r.row - rad))), int(min(shape[0], np.ceil(r.row + rad)))
         c0, c1 = int(max(0, np.floor(r.col - rad))), int(min(shape[1], np.ceil(r.col + rad)))
         if r0 >= r1 or c0 >= c1:

@@ -77,6 +77,15 @@ def test_crater_map_is_eq4_ellipse():
     assert not m[int(r), int(col)]
 
 
+def test_crater_map_margin_grows_both_axes():
+    c = Crater(row=50.0, col=60.0, a=20.0, b=10.0, theta=np.radians(30.0), diameter_m=0, score=1)
+    m = crater_map([c], (100, 120), margin_px=4.0)
+    assert m.sum() == pytest.approx(np.pi * 24 * 14, rel=0.02)
+    assert m[crater_map([c], (100, 120))].all()
+    t = np.radians(30.0)  # 13 px along the minor axis: outside Eq. 4, inside with the margin
+    assert m[int(50 + 13 * np.cos(t)), int(60 - 13 * np.sin(t))]
+
+
 def test_bad_inputs_raise():
     with pytest.raises(ConfigError, match="sun_elevation"):
         detect_craters(np.ones((10, 10)), 0.0, 95.0, 1.0)

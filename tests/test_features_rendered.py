@@ -89,7 +89,7 @@ def test_tier2_crater_feature_marks_crater_cells():
     terrain, frame, obs = rendered("craters")
     meta = {**obs.meta, "tier": 2, "active": ["radar", "camera"]}
     grid = frame_grid(meta, 64)
-    fs = extract_features(obs, meta, grid)
+    fs = extract_features(obs, meta, grid, hazard_margin_m=0.0)  # Eq. 4 literally
     f4 = fs["craters"]
     assert set(np.unique(f4[np.isfinite(f4)])) <= {0.0, 1.0}
     big = [c for c in terrain.catalogue.craters if c.diameter >= 2.5]
@@ -107,7 +107,7 @@ def test_tier2_crater_feature_marks_crater_cells():
 def test_tier3_rock_feature_marks_tall_rocks_only():
     terrain, frame, obs = rendered("rocks")
     grid = frame_grid(obs.meta, 32)
-    fs = extract_features(obs, obs.meta, grid, rock_height_limit_m=0.5)
+    fs = extract_features(obs, obs.meta, grid, rock_height_limit_m=0.5, hazard_margin_m=0.0)
     f5 = fs["rocks"]
     rocks = terrain.catalogue.rocks
     j, i = grid.cell_of(np.array([r.x for r in rocks]), np.array([r.y for r in rocks]))
@@ -118,3 +118,31 @@ def test_tier3_rock_feature_marks_tall_rocks_only():
             assert f5[jj, ii] == 0, r
     assert np.nanmax(fs.aux["rock_height"]) == pytest.approx(max(r.height for r in rocks),
                                                              rel=0.15)
+
+
+@pytest.mark.parametrize("name", ["rocks", "craters"])
+def test_footprint_margin_marks_the_cells_ground_truth_calls_unsafe(name):
+    """With the lander's footprint radius as margin (the default), f5 / f4 cover the
+    cells that ``ground_truth`` marks unsafe for that hazard (rock / crater centre
+    within R_f + D/2); the literal Eq. 4-5 maps (margin 0) miss most of them."""
+    from landsafe.terrain import LanderSpec, ground_truth
+
+    terrain, frame, obs = rendered(name)
+    lander = LanderSpec(footprint_diameter_m=2.0 if name == "rocks" else 4.0,
+                        max_rock_height_m=0.5,
+                        min_crater_depth_m=0.5)
+    tier, feat, hazard = (3, "rocks", "rock") if name == "rocks" else (2, "craters", "crater")
+    meta = {**obs.meta, "tier": tier,
+            "active": ["radar", "camera", "lidar"] if tier == 3 else ["radar", "camera"]}
+    grid = frame_grid(meta, 32 if name == "rocks" else 64)
+    truth = getattr(ground_truth(terrain, grid, lander), hazard)
+    wide = extract_features(obs, meta, grid, lander=lander)[feat]
+    bare = extract_features(obs, meta, grid, lander=lander, hazard_margin_m=0.0)[feat]
+    seen = np.isfinite(wide) & truth
+    assert seen.sum() >= 10
+    recall_wide = np.mean(wide[seen] == 1)
+    recall_bare = np.mean(bare[seen] == 1)
+    assert recall_wide >= 0.8 > recall_bare + 0.2
+    precision = np.mean(truth[np.isfinite(wide) & (wide == 1)])
+    assert precision >= 0.6
+    assert np.all(wide[bare == 1] == 1)  # the margin only adds cells

@@ -65,3 +65,14 @@ def test_flat_image_no_rocks_and_rock_map():
     m = rock_map(rocks, (64, 64), min_height=0.5)
     assert m[10, 10] and not m[40, 40]  # only the rock above the limit (Eq. 5)
     assert m.sum() == pytest.approx(np.pi * 9, abs=6)
+
+
+def test_rock_map_margin_widens_each_disk():
+    rocks = [Rock(20.0, 20.0, 0.8, 6.0, 5.0), Rock(50.0, 50.0, 0.9, 4.0, 5.0)]
+    m = rock_map(rocks, (80, 80), min_height=0.5, margin_px=[5.0, 2.0])
+    a = m[:35, :35].sum()
+    b = m[40:, 40:].sum()
+    assert a == pytest.approx(np.pi * 8**2, rel=0.05)  # radius 3 + 5
+    assert b == pytest.approx(np.pi * 4**2, rel=0.1)  # radius 2 + 2
+    assert m[20, 27] and not m[20, 29]
+    assert np.array_equal(rock_map(rocks, (80, 80), margin_px=0.0), rock_map(rocks, (80, 80)))
