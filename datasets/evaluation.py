@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from landsafe.datasets import metrics as M
-from landsafe.datasets.io import atomic_path, atomic_write_text
+from landsafe.datasets.io import atomic_path, atomic_write_text, json_safe
 from landsafe.datasets.metrics import ENGINES, FUSIONS, SENSORS, SINGLE_ENGINES, TIERS
 from landsafe.terrain.config import LandsafeError
 
@@ -99,26 +99,6 @@ class FrameResult:
     sensor_scores: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
-
-
-def json_safe(obj):
-    """Recursively turn numpy scalars/arrays into Python and non-finite floats into None."""
-    if isinstance(obj, Mapping):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def _pool(frames: Iterable[FrameResult], engine: str, tier: int, calibrator=None):

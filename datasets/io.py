@@ -2,11 +2,42 @@
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_path"]
+import numpy as np
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_path", "json_safe"]
+
+
+def json_safe(obj):
+    """JSON-ready copy of ``obj``.
+
+    numpy scalars and arrays become Python numbers and lists, NaN and inf
+    become ``None`` (JSON null), tuples become lists, paths strings, and
+    objects with a ``to_dict()`` method their dict. Anything else that JSON
+    cannot hold raises ``TypeError`` naming it.
+    """
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        return json_safe(obj.item())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if obj is None or isinstance(obj, (str, int, bool)):
+        return obj
+    if isinstance(obj, Path):
+        return str(obj)
+    if hasattr(obj, "to_dict"):
+        return json_safe(obj.to_dict())
+    raise TypeError(f"cannot write {type(obj).__name__} {obj!r} to JSON")
 
 
 def _umask() -> int:

@@ -22,7 +22,6 @@ and the lander spec; never ``sample.truth`` or ``sample.labels``.
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import time
@@ -33,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from landsafe.datasets import metrics as M
-from landsafe.datasets.io import atomic_write_text
+from landsafe.datasets.io import atomic_write_text, json_safe
 from landsafe.datasets.metrics import ENGINES, SENSORS, SINGLE_ENGINES
 from landsafe.terrain.config import ConfigError, LandsafeError
 
@@ -488,14 +487,8 @@ def train(dataset_dir: str | Path, out: str | Path, *, max_cells: int = 200_000,
         "provenance": {**provenance, "val_frames": {str(t): len(f) for t, f in va.items()},
                        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())},
     }
-    atomic_write_text(out, json.dumps(_json_safe(model), indent=1, allow_nan=False))
+    atomic_write_text(out, json.dumps(json_safe(model), indent=1, allow_nan=False))
     return {"model": model, "lines": lines}
-
-
-def _json_safe(obj):
-    from landsafe.datasets.evaluation import json_safe
-
-    return json_safe(copy.deepcopy(obj))
 
 
 # --------------------------------------------------------------------------- assess

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from landsafe.datasets.exr import write_exr
-from landsafe.datasets.io import atomic_write_bytes
+from landsafe.datasets.io import atomic_write_bytes, json_safe
 from landsafe.datasets.layers import image_channels
 
 __all__ = [
@@ -69,28 +68,9 @@ class SampleData:
     summary: dict = field(default_factory=dict)
 
 
-def _plain(obj):
-    """JSON-safe copy: numpy scalars/arrays to Python, NaN/inf to None, tuples to lists."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _plain(obj.item())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if obj is None or isinstance(obj, (str, int, bool)):
-        return obj
-    if hasattr(obj, "to_dict"):
-        return _plain(obj.to_dict())
-    raise TypeError(f"cannot write {type(obj).__name__} {obj!r} to JSON")
-
-
 def dumps_json(obj, *, indent: int | None = 1) -> str:
     """Deterministic JSON: sorted keys, no NaN (written as null), trailing newline."""
-    return json.dumps(_plain(obj), sort_keys=True, indent=indent, allow_nan=False,
+    return json.dumps(json_safe(obj), sort_keys=True, indent=indent, allow_nan=False,
                       ensure_ascii=False) + "\n"
 
 
