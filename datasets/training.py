@@ -76,13 +76,6 @@ def frame_inputs(sample) -> tuple:
     return obs, meta, sample.grid, lander
 
 
-def rock_limit(lander) -> float | None:
-    """``max_rock_height_m`` (metres) of a LanderSpec or its dict; None when it has none."""
-    v = (lander.get("max_rock_height_m") if isinstance(lander, Mapping)
-         else getattr(lander, "max_rock_height_m", None))
-    return None if v is None else float(v)
-
-
 def _safe_mask(labels) -> np.ndarray:
     safe = labels["safe"] if isinstance(labels, Mapping) else labels.safe
     return np.asarray(safe, dtype=bool)
@@ -203,13 +196,14 @@ class OnboardPipeline:
         """Features of the frame's tier, auxiliary layers, the observed mask, detections.
 
         ``lander`` (LanderSpec or its dict, the dataset's: the one its labels use)
-        sets the rock-height limit of f5; without one the default LanderSpec's.
+        sets the rock-height limit of f5 and the footprint margin of the hazard
+        maps f4/f5; without one the default LanderSpec's.
         """
         from landsafe.fusion import extract_features
 
         tier = int(meta["tier"])
         return _split_features(extract_features(observation, meta, grid,
-                                                rock_height_limit_m=rock_limit(lander)), tier)
+                                                lander=lander or None), tier)
 
     @staticmethod
     def context(meta: Mapping, aux: Mapping, lander) -> dict:

@@ -37,18 +37,19 @@ class _Sample:
         self.labels = {"safe": np.ones(GRID.shape, bool)}
 
 
-def test_lander_rock_limit_reaches_extract_features(spy):
+def test_dataset_lander_reaches_extract_features(spy):
     assert LanderSpec().max_rock_height_m != LANDER["max_rock_height_m"]
     obs, meta, _ = analytic_frame(POSE, PLANE)
     pipe = T.OnboardPipeline.default()
     out = pipe.run(obs, meta, GRID, LANDER)  # what evaluate and assess call
-    assert spy[-1]["rock_height_limit_m"] == pytest.approx(0.27)
+    assert spy[-1]["lander"] == LANDER
     assert np.isfinite(out.scores["fuzzy"][out.observed]).all()
-    pipe.run(obs, meta, GRID, LanderSpec(footprint_diameter_m=4.0, max_rock_height_m=0.31))
-    assert spy[-1]["rock_height_limit_m"] == pytest.approx(0.31)
+    other = LanderSpec(footprint_diameter_m=4.0, max_rock_height_m=0.31)
+    pipe.run(obs, meta, GRID, other)
+    assert spy[-1]["lander"] is other
     # training collects its features through the sample's lander too
     T._collect_features([_Sample(obs, meta, LANDER)], pipe, T.progress_bar(False), "train")
-    assert spy[-1]["rock_height_limit_m"] == pytest.approx(0.27)
+    assert spy[-1]["lander"] == LANDER
     # no lander recorded: extract_features falls back to its own default
     pipe.run(obs, meta, GRID, {})
-    assert spy[-1]["rock_height_limit_m"] is None
+    assert spy[-1]["lander"] is None
