@@ -70,8 +70,37 @@ def _check_range(name: str, lo: float, hi: float) -> None:
         )
 
 
+class _Sensor:
+    """What the three sensor specs share: checks, pitch, ground sample, dict form.
+
+    Subclasses are frozen dataclasses with ``range_min``, ``range_max``,
+    ``fov_deg`` and ``shape`` fields and a ``name`` class attribute.
+    """
+
+    name = "sensor"
+
+    def __post_init__(self):
+        object.__setattr__(self, "shape", _check_shape(self.name, self.shape))
+        validate(self, _path=self.name)
+        _check_range(self.name, self.range_min, self.range_max)
+
+    @property
+    def ifov_rad(self) -> float:
+        """Pixel (beam, scan) pitch at the centre of the image, radians (from FOV and size)."""
+        return _centre_pitch(self.fov_deg, self.shape[1])
+
+    def gsd(self, range_m: float) -> float:
+        """Ground sample distance at ``range_m`` (m): the scale to mesh at."""
+        return range_m * self.ifov_rad
+
+    def to_dict(self) -> dict:
+        d = to_mapping(self)
+        d["shape"] = list(self.shape)
+        return d
+
+
 @dataclass(frozen=True)
-class RadarSpec:
+class RadarSpec(_Sensor):
     """Phased-array terrain radar (Table 1, first column).
 
     Each of the ``shape`` beams points along ``pixel_directions(shape,
@@ -101,15 +130,7 @@ class RadarSpec:
     noise: bool = True
     estimator: str = field(default="peak", metadata=choices("peak", "leading_edge"))
 
-    def __post_init__(self):
-        object.__setattr__(self, "shape", _check_shape("radar", self.shape))
-        validate(self, _path="radar")
-        _check_range("radar", self.range_min, self.range_max)
-
-    @property
-    def ifov_rad(self) -> float:
-        """Beam spacing at the centre of the array, radians."""
-        return _centre_pitch(self.fov_deg, self.shape[1])
+    name = "radar"
 
     @property
     def beamwidth_rad(self) -> float:
@@ -120,14 +141,9 @@ class RadarSpec:
         side = max(1.0, math.sqrt(self.subrays * 4.0 / math.pi))
         return range_m * self.beamwidth_rad / side
 
-    def to_dict(self) -> dict:
-        d = to_mapping(self)
-        d["shape"] = list(self.shape)
-        return d
-
 
 @dataclass(frozen=True)
-class CameraSpec:
+class CameraSpec(_Sensor):
     """Mars descent imager (Table 1, second column) and its detector model.
 
     The image is rendered in radiance units (W m^-2 sr^-1 for a sun of
@@ -166,27 +182,11 @@ class CameraSpec:
     noise: bool = True
     smooth_shading: bool = True
 
-    def __post_init__(self):
-        object.__setattr__(self, "shape", _check_shape("camera", self.shape))
-        validate(self, _path="camera")
-        _check_range("camera", self.range_min, self.range_max)
-
-    @property
-    def ifov_rad(self) -> float:
-        """Pixel pitch at the image centre, radians (derived from FOV and size)."""
-        return _centre_pitch(self.fov_deg, self.shape[1])
-
-    def gsd(self, range_m: float) -> float:
-        return range_m * self.ifov_rad
-
-    def to_dict(self) -> dict:
-        d = to_mapping(self)
-        d["shape"] = list(self.shape)
-        return d
+    name = "camera"
 
 
 @dataclass(frozen=True)
-class LidarSpec:
+class LidarSpec(_Sensor):
     """Scanning lidar (Table 1, third column).
 
     Range = time of flight x c / 2 along each scan ray, with Gaussian range
@@ -208,23 +208,7 @@ class LidarSpec:
     max_incidence_deg: float = field(default=80.0, metadata=bounds(0.0, 90.0))
     noise: bool = True
 
-    def __post_init__(self):
-        object.__setattr__(self, "shape", _check_shape("lidar", self.shape))
-        validate(self, _path="lidar")
-        _check_range("lidar", self.range_min, self.range_max)
-
-    @property
-    def ifov_rad(self) -> float:
-        """Scan pitch at the centre of the grid, radians (13 mrad for 66 deg / 100)."""
-        return _centre_pitch(self.fov_deg, self.shape[1])
-
-    def gsd(self, range_m: float) -> float:
-        return range_m * self.ifov_rad
-
-    def to_dict(self) -> dict:
-        d = to_mapping(self)
-        d["shape"] = list(self.shape)
-        return d
+    name = "lidar"
 
 
 @dataclass(frozen=True)
