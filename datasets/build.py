@@ -364,20 +364,31 @@ def _drain(events, tracker) -> None:
 
 
 def _run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recycle: int):
+    """Render ``shards`` on ``workers`` spawned processes, recycled every ``recycle`` shards.
+
+    Workers are recycled by generations: one executor renders at most
+    ``workers * recycle`` shards, then shuts down (its processes exit, taking
+    Mitsuba's grown JIT state with them) and a fresh one takes the next
+    generation. ``ProcessPoolExecutor(max_tasks_per_child=...)`` is not used:
+    on CPython 3.11-3.13 it stops replacing retired workers and deadlocks
+    (CPython gh-115634). A shard whose worker died is retried once.
+    """
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
     threads = max(1, (os.cpu_count() or 1) // workers)
     pending_shards = list(shards)
+    per_generation = max(1, workers * recycle)
     attempts: Counter = Counter()
     events = ctx.Queue()
     while pending_shards:
+        generation = pending_shards[:per_generation]
+        pending_shards = pending_shards[per_generation:]
         broken: list[list[SampleTask]] = []
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                 initializer=_init_worker, initargs=(events, threads),
-                                 max_tasks_per_child=recycle) as pool:
+                                 initializer=_init_worker, initargs=(events, threads)) as pool:
             futures = {pool.submit(render_shard, [t.to_dict() for t in s], recipe_map,
-                                   renderer, str(out)): s for s in pending_shards}
+                                   renderer, str(out)): s for s in generation}
             try:
                 while futures:
                     done, _ = wait(list(futures), timeout=0.2, return_when=FIRST_COMPLETED)
@@ -396,19 +407,20 @@ def _run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recyc
                     proc.kill()
                 raise
         _drain(events, tracker)
-        pending_shards = []
+        retry = []
         for shard in broken:
             left = [t for t in shard if t.sample_id not in tracker.results]
             attempts[shard[0].sample_id] += 1
             if not left:
                 continue
             if attempts[shard[0].sample_id] < 2:
-                pending_shards.append(left)
+                retry.append(left)
             else:
                 for t in left:
                     tracker.add({"sample": t.sample_id, "path": t.path, "ok": False,
                                  "seeds": t.seeds(), "seconds": 0.0,
                                  "error": "worker process died (twice) rendering this shard"})
+        pending_shards = retry + pending_shards
 
 
 def _run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler):

@@ -395,3 +395,21 @@ def test_ctrl_c_says_what_was_kept_and_the_rerun_resumes(tiny, tmp_path, monkeyp
     report = build(tiny, out, workers=0, renderer=FAKE, show_progress=True)
     assert (report.skipped, report.rendered) == (4, 8)
     assert "resumed: 4 finished sample(s) were kept" in capsys.readouterr().out
+
+
+def test_worker_recycling_finishes_every_sample(built, tmp_path):
+    """More shards than ``workers * recycle``: workers retire and new ones take over.
+
+    ``ProcessPoolExecutor(max_tasks_per_child=...)`` deadlocks here on CPython
+    3.11-3.13 (gh-115634); the build must finish instead, in a subprocess so a
+    hang fails the test rather than the suite.
+    """
+    out, _ = built
+    recipe = write_recipe(tmp_path, TINY_FAKE)
+    dest = tmp_path / "recycled"
+    cmd = [str(BIN), "dataset", "build", str(recipe), "--out", str(dest), "--workers", "2",
+           "--renderer", FAKE, "--quiet", "--shard-size", "1", "--recycle", "2"]
+    res = subprocess.run(cmd, env={**os.environ, "PYTHONPATH": TESTS}, capture_output=True,
+                         text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+    assert tree_bytes(dest) == tree_bytes(out)
