@@ -158,11 +158,57 @@ def lmeds_planes(
 def _single_threaded_blas():
     """The products here are tiny ((n, 3) @ (3, w*w)): BLAS threads only add overhead
     (3x slower with 2 threads on a loaded machine), so run them on one thread."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
-        return contextlib.nullcontext()
-    return threadpool_limits(1, user_api="blas")
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+            return contextlib.nullcontext()
+        # scanning the loaded libraries costs ~0.5 ms: do it once per process
+        _BLAS_CONTROLLER = ThreadpoolController()
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
+
+_BLAS_CONTROLLER = None
+
+
+#: Windows per chunk of the candidate search (residuals of a chunk fit in L2 cache).
+_CHUNK = 1024
+
+
+def _search_chunk(zt, finite_t, penalty_t, med_rank, subsets, inv_t, design, best_med,
+                  best_par, res_buf, below_buf):
+    """LMedS candidate search over ``subsets`` for one chunk of windows (in place).
+
+    Transposed layout: ``zt`` is (k, m), window point by window, so that the per-window
+    best median broadcasts along contiguous rows.
+    """
+    k, m = zt.shape
+    res = res_buf[:, :m]
+    below = below_buf[:, :m]
+    for idx, inv in zip(subsets, inv_t, strict=True):
+        # Plane through the subset's three points in every window at once (one shared
+        # inverse per subset), then |r| of every window point (|r| ranks like r^2).
+        par = inv @ zt[idx]  # (3, m)
+        np.matmul(design, par, out=res)
+        np.subtract(zt, res, out=res)
+        np.abs(res, out=res)
+        if penalty_t is not None:
+            res += penalty_t
+        # The candidate beats the best so far iff more than med_rank residuals lie below
+        # the best median: a counting pass, then exact medians (row sorts) only there.
+        np.less(res, best_med, out=below)
+        count = (np.einsum("kn->n", below.view(np.uint8)) if k < 256 else below.sum(axis=0))
+        cand = count > med_rank
+        if finite_t is not None:
+            cand &= finite_t[idx].all(axis=0)
+        rows = np.flatnonzero(cand)
+        if len(rows) == 0:
+            continue
+        sub = res[:, rows].T.copy()
+        sub.sort(axis=1)
+        best_med[rows] = sub[np.arange(len(rows)), med_rank[rows]]
+        best_par[rows] = par[:, rows].T
 
 
 def _lmeds_planes(z, window, n_subsets, seed, min_valid, inlier_k):
@@ -189,34 +235,25 @@ def _lmeds_planes(z, window, n_subsets, seed, min_valid, inlier_k):
     zw = np.where(finite, windows, np.float32(0.0)) if any_missing else windows
     design_t = np.ascontiguousarray(design.T, dtype=np.float32)  # (3, k)
 
-    best_med = np.full(len(zw), np.inf, dtype=np.float32)
-    best_par = np.zeros((len(zw), 3), dtype=np.float32)
     # rank of the (low) median among each window's valid residuals; invalid ones sort last
     med_rank = np.maximum(n_valid - 1, 0) // 2
     penalty = np.where(finite, np.float32(0.0), np.float32(np.inf)) if any_missing else None
-    for idx, inv in zip(subsets, inverses, strict=True):
-        # Plane through the subset's three points in every window at once (one shared
-        # inverse per subset), then |r| of every window point (|r| ranks like r^2).
-        par = zw[:, idx] @ inv.T.astype(np.float32)  # (n_windows, 3)
-        res = par @ design_t
-        np.subtract(zw, res, out=res)
-        np.abs(res, out=res)
-        if any_missing:
-            res += penalty
-        # The candidate beats the best so far iff more than med_rank residuals lie below
-        # the best median: a counting pass, then exact medians (row sorts) only there.
-        below = res < best_med[:, None]
-        count = (np.einsum("nk->n", below.view(np.uint8)) if k < 256 else below.sum(axis=1))
-        cand = count > med_rank
-        if any_missing:
-            cand &= finite[:, idx].all(axis=1)
-        rows = np.flatnonzero(cand)
-        if len(rows) == 0:
-            continue
-        sub = res[rows]
-        sub.sort(axis=1)
-        best_med[rows] = sub[np.arange(len(rows)), med_rank[rows]]
-        best_par[rows] = par[rows]
+    best_med = np.full(len(zw), np.inf, dtype=np.float32)
+    best_par = np.zeros((len(zw), 3), dtype=np.float32)
+    inv_t = [inv.astype(np.float32) for inv in inverses]
+    design32 = design.astype(np.float32)  # (k, 3)
+    # Windows are independent: search them in chunks whose residuals stay in the CPU
+    # cache across the candidate subsets (same arithmetic, same order per window).
+    n_win = len(zw)
+    res_buf = np.empty((k, min(_CHUNK, n_win)), dtype=np.float32)
+    below_buf = np.empty(res_buf.shape, dtype=bool)
+    for c0 in range(0, n_win, _CHUNK):
+        sl = slice(c0, min(c0 + _CHUNK, n_win))
+        _search_chunk(np.ascontiguousarray(zw[sl].T),
+                      np.ascontiguousarray(finite[sl].T) if any_missing else None,
+                      np.ascontiguousarray(penalty[sl].T) if any_missing else None,
+                      med_rank[sl], subsets, inv_t, design32, best_med[sl], best_par[sl],
+                      res_buf, below_buf)
 
     # Robust scale (Rousseeuw & Leroy) and inliers, then a least-squares refit on them.
     n_eff = np.maximum(n_valid, 4).astype(np.float32)

@@ -154,7 +154,10 @@ def detect_rocks(
                            if sun_side_curvature(sh, u_dir) >= 0.5}
         shadows = [s for s in shadows if id(s) not in crater_like]
     level = _shadow_level(ratio[finite], shadow_ratio)
-    dark = np.clip((1.0 - np.where(finite, ratio, 1.0)) / max(1e-3, 1.0 - level), 0.0, 1.0)
+    dark = np.where(finite, ratio, np.float32(1.0))  # then (1 - ratio) / (1 - level), in place
+    np.subtract(np.float32(1.0), dark, out=dark)
+    dark /= max(1e-3, 1.0 - level)
+    np.clip(dark, 0.0, 1.0, out=dark)
     tan_el = np.tan(np.radians(float(sun_elevation)))
     model = 1.0 if rock_model == "flat" else 0.5 * (1.0 + np.cos(np.radians(sun_elevation)))
     step = 0.25
