@@ -285,15 +285,19 @@ def _blocks(a, s, how):
     return out.astype(np.float64) if how == "sum" else out
 
 
-def _camera_roughness_blocks(img, s, window_px, finite=None):
-    """Eq. 3 at block resolution: variance over ~window_px, smoothed over 3×3 blocks."""
+def _camera_roughness_blocks(img, s, window_px, finite=None, *, s1=None):
+    """Eq. 3 at block resolution: variance over ~window_px, smoothed over 3×3 blocks.
+
+    ``s1``: the block sums of the image (NaN as 0) when the caller has them already.
+    """
     if finite is None or finite.all():
         v = img
         n = np.full((img.shape[0] // s, img.shape[1] // s), float(s * s))
     else:
         v = np.where(finite, img, np.float32(0.0))
         n = _blocks(finite, s, "sum")
-    s1 = _blocks(v, s, "sum")
+    if s1 is None:
+        s1 = _blocks(v, s, "sum")
     s2 = _blocks(v * v, s, "sum")
     wb = max(1, int(round(window_px / s)))
     if wb > 1:
@@ -393,9 +397,12 @@ def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, ob
     observed_by["camera"] = count_b > 0
     aux["count_camera"] = count_b * s * s
     aux["range_camera"] = cells.mean(brange)
+    # block sums of the image (NaN as 0), shared by the mean intensity and Eq. 3
+    block_sum = _blocks(img if all_finite else np.where(finite_px, img, np.float32(0.0)), s,
+                        "sum")
     with np.errstate(invalid="ignore", divide="ignore"):
-        block_mean = (_blocks(img, s, "sum") / (s * s) if all_finite else
-                      _blocks(np.nan_to_num(img), s, "sum") / _blocks(finite_px, s, "sum"))
+        block_mean = (block_sum / (s * s) if all_finite else
+                      block_sum / _blocks(finite_px, s, "sum"))
     aux["camera_intensity"] = cells.mean(block_mean)
     window_px = grid.cell / gsd  # Eq. 3 window: one cell
     info.update(camera_gsd_m=gsd, camera_stride=s, camera_window_px=float(window_px),
@@ -404,7 +411,7 @@ def _camera_layers(camera, meta, grid, lidar, radar, plane, wanted, out, aux, ob
                 camera_source_plane=float(np.mean(bsrc == 0)))
     if "camera_roughness" in wanted:
         out["camera_roughness"] = cells.mean(
-            _camera_roughness_blocks(img, s, window_px, finite_px))
+            _camera_roughness_blocks(img, s, window_px, finite_px, s1=block_sum))
     az, el = _sun_in_image(meta, plane)
     info.update(sun_azimuth_image_deg=az, sun_elevation_local_deg=el)
     if not 0.5 < el < 89.5:  # no usable shadows: f4 / f5 stay missing (NaN)

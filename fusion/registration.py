@@ -103,7 +103,8 @@ def _block_directions(shape, fov_deg, stride):
     v = (np.arange(rows // stride) * stride + 0.5 * stride - 0.5 * rows) / f
     uu, vv = np.meshgrid(u, v)
     d = np.stack([uu, vv, np.ones_like(uu)], axis=-1)
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+    # |d| as np.linalg.norm sums it ((u² + v²) + 1²), without its slow length-3 reduction
+    return d / np.sqrt(uu * uu + vv * vv + 1.0)[..., None]
 
 
 def sensor_geometry(meta: dict, sensor: str) -> SensorGeometry:
@@ -266,7 +267,10 @@ def camera_ranges(dirs_world, lidar: RangePoints | None, radar: RangePoints | No
         todo = np.isnan(out)
         if not todo.any():
             break
-        r, c = ray_coordinates(dirs_world[todo], rp.geometry)
+        if todo.all():  # first sensor: every ray, no gather
+            r, c = ray_coordinates(dirs_world.reshape(-1, 3), rp.geometry)
+        else:
+            r, c = ray_coordinates(dirs_world[todo], rp.geometry)
         vals = interp_image(rp.range, r, c)
         sub = out[todo]
         got = np.isfinite(vals)

@@ -153,7 +153,7 @@ def detect_rocks(
             crater_like = {id(sh) for sh, _, _ in pair_shadows_with_highlights(big, highs)
                            if sun_side_curvature(sh, u_dir) >= 0.5}
         shadows = [s for s in shadows if id(s) not in crater_like]
-    level = _shadow_level(ratio[finite], shadow_ratio)
+    level = _shadow_level(ratio, shadow_ratio)  # NaN is never below the threshold
     dark = np.where(finite, ratio, np.float32(1.0))  # then (1 - ratio) / (1 - level), in place
     np.subtract(np.float32(1.0), dark, out=dark)
     dark /= max(1e-3, 1.0 - level)
