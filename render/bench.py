@@ -2,8 +2,9 @@
 
 Targets on the 2-core reference machine: camera 1024^2 at 4 spp <= 1.5 s
 warm, lidar 100^2 <= 10 ms, radar 10x10 <= 5 ms per frame, and the ray path
-(:meth:`FrameScene.cast`: Morton order, aligned batches, one minimal
-``ray_intersect`` kernel, hits back in input order) at >= 0.8x the ray rate
+(:meth:`FrameScene.cast`: cached Morton order, one aligned float32 batch,
+one kernel that gathers, intersects (minimal flags) and scatters the hits
+back to input order) at >= 0.8x the ray rate
 of plain ``scene.ray_intersect`` on the same rays. Every result records the
 1-minute load average (the machine is shared).
 """
@@ -157,13 +158,41 @@ def bench_scene_build() -> dict:
             "vertex_budget": DEFAULT_VERTEX_BUDGET, "terrain": type(t).__name__}
 
 
-def bench_ray_rate() -> dict:
-    """Rays/s of FrameScene.cast vs plain scene.ray_intersect on the same rays.
+def _interleaved_medians(fns: dict, *, repeat=15, warmup=3) -> dict:
+    """Median seconds of each zero-arg callable, timed round-robin (same machine state)."""
+    for _ in range(warmup):
+        for f in fns.values():
+            f()
+    times = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            times[k].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in times.items()}
 
-    The rays come in a shuffled order. "ours" traces in the sensor's cached
-    Morton order (as the lidar and radar do) and returns ranges, normals and
-    triangles in input order; "plain" hands the shuffled rays to
-    ``scene.ray_intersect`` and reads ranges and triangles.
+
+def bench_ray_rate() -> dict:
+    """Rays/s of FrameScene.cast vs plain ``scene.ray_intersect`` on the same rays.
+
+    The lidar's scan rays (100^2 and 256^2 over its 66 deg FOV, 600 m) arrive
+    in a shuffled order. Both sides deliver what the sensors need, in that
+    arrival order:
+
+    * ``plain``: float32 local-frame origin/direction arrays prepared outside
+      the timing; per call ``mi.Ray3f`` from them, ``scene.ray_intersect(ray)``
+      with default flags, ``dr.eval(t, n, prim_index)`` and the three read back
+      to numpy (float32 range, (3, n) normal, triangle index), unsorted.
+    * ``ours`` (:meth:`FrameScene.cast` with the sensor's cached Morton
+      order, as the lidar and radar call it): from float64 terrain-frame rays
+      to float64 ranges (NaN = miss), (n, 3) geometric normals, triangle index
+      and per-hit albedo, in arrival order; the float32 aligned batch, the
+      gather into trace order, the minimal ``ray_intersect`` and the scatter
+      back to arrival order are one kernel.
+    * ``ours_sort_each_call``: the same, with a fresh Morton sort every call.
+
+    The three are timed round-robin (medians of 15), so load on the shared
+    machine hits them alike; ``ratio`` = plain time / ours time (>= 0.8 wanted).
     """
     from landsafe.render.geometry import pixel_directions, rays_world
     from landsafe.render.scene import morton_order
@@ -186,24 +215,25 @@ def bench_ray_rate() -> dict:
             ray = mi.Ray3f(mi.Point3f(ol[:, 0], ol[:, 1], ol[:, 2]),
                            mi.Vector3f(ds[:, 0], ds[:, 1], ds[:, 2]))
             si = fs.scene.ray_intersect(ray)
-            dr.eval(si.t, si.p, si.n, si.prim_index)
-            return np.array(si.t), np.array(si.prim_index)
+            dr.eval(si.t, si.n, si.prim_index)
+            return np.array(si.t), np.array(si.n), np.array(si.prim_index)
 
         order = morton_order(d @ pose[:3, :3])  # sensor-frame order, cached per scan grid
+        order.flags.writeable = False  # as the sensors' cached orders (cast caches its copy)
 
         def ours(o=o, d=d, order=order):
-            return fs.cast(o, d, order=order).t
+            h = fs.cast(o, d, order=order)
+            return h.t, h.normals, h.prim
 
         def ours_sorting(o=o, d=d):
-            return fs.cast(o, d).t
+            h = fs.cast(o, d)
+            return h.t, h.normals, h.prim
 
-        tp = median_time(plain, repeat=11, warmup=2)["median_s"]
-        to = median_time(ours, repeat=11, warmup=2)["median_s"]
-        ts = median_time(ours_sorting, repeat=11, warmup=2)["median_s"]
-        out[f"rays{n * n}_ours_per_s"] = len(d) / to
-        out[f"rays{n * n}_ours_sort_each_call_per_s"] = len(d) / ts
-        out[f"rays{n * n}_plain_per_s"] = len(d) / tp
-        out[f"rays{n * n}_ratio"] = tp / to
+        med = _interleaved_medians({"plain": plain, "ours": ours, "sort": ours_sorting})
+        out[f"rays{n * n}_ours_per_s"] = len(d) / med["ours"]
+        out[f"rays{n * n}_ours_sort_each_call_per_s"] = len(d) / med["sort"]
+        out[f"rays{n * n}_plain_per_s"] = len(d) / med["plain"]
+        out[f"rays{n * n}_ratio"] = med["plain"] / med["ours"]
     out["target_ratio"] = 0.8
     return out
 

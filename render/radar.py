@@ -147,6 +147,27 @@ def waveform_range(waveform, start, spec, *, noise_sigma=0.0, curvature=1.0):
     return out
 
 
+def _pulse_taps(power, x0_bins, taps, c):
+    """Gaussian pulse samples ``power * exp(-x_j^2 / 2)``, ``x_j = (x0_bins + j) c``, (..., taps).
+
+    ``c`` = bin / pulse sigma. Two exponentials per sub-ray instead of one per
+    tap: consecutive taps differ by the factor ``exp(-x0 c) exp(-c^2 (2j - 1) / 2)``
+    (relative error ~1e-15 over the taps). Pulses narrower than a quarter bin
+    (``c > 4``) take one exponential per tap (the factors would overflow).
+    """
+    x0 = x0_bins * c
+    if c > 4.0:
+        x = x0[..., None] + c * np.arange(taps)
+        return power[..., None] * np.exp(-0.5 * x * x)
+    step = np.exp(-x0 * c)
+    ratio = np.exp(-0.5 * c * c * (2.0 * np.arange(1, taps) - 1.0))
+    g = np.empty(power.shape + (taps,))
+    g[..., 0] = power * np.exp(-0.5 * x0 * x0)
+    for j in range(1, taps):
+        np.multiply(g[..., j - 1], step * ratio[j - 1], out=g[..., j])
+    return g
+
+
 def render_radar(frame_scene, pose, spec, *, rng=None) -> dict:
     """Render the radar on ``pose``.
 
@@ -165,7 +186,7 @@ def render_radar(frame_scene, pose, spec, *, rng=None) -> dict:
     o, d = pose[:3, 3], all_dirs @ pose[:3, :3].T
     hits = frame_scene.cast(o, d, order=order)
     axis_t = hits.t[:nbeam]
-    axis_pts = hits.points[:nbeam]
+    axis_pts = o + axis_t[:, None] * d[:nbeam]
     r = hits.t[nbeam:].reshape(nbeam, m)
     nrm = hits.normals[nbeam:].reshape(nbeam, m, 3)
     dw = d[nbeam:].reshape(nbeam, m, 3)
@@ -185,8 +206,7 @@ def render_radar(frame_scene, pose, spec, *, rng=None) -> dict:
     k0 = np.floor(pos).astype(np.int64)
     offs = np.arange(-half, half + 2)
     kk = k0[..., None] + offs  # (beams, m, taps)
-    dist = (kk - pos[..., None]) * spec.bin_m
-    amp = power[..., None] * np.exp(-0.5 * (dist / spec.pulse_sigma_m) ** 2)
+    amp = _pulse_taps(power, k0 - half - pos, offs.size, spec.bin_m / spec.pulse_sigma_m)
     valid = (kk >= 0) & (kk < nbins) & ok[..., None]
     flat = (np.arange(nbeam)[:, None, None] * nbins + kk)[valid]
     wf = np.bincount(flat, weights=amp[valid], minlength=nbeam * nbins).reshape(nbeam, nbins)

@@ -43,12 +43,6 @@ __all__ = ["Patch", "Footprint", "TerrainMesh", "FrameScene", "Hits", "plan_patc
            "sensor_footprints", "build_mesh",
            "build_scene", "morton_order", "aligned_empty", "DEFAULT_VERTEX_BUDGET"]
 
-#: Ray batches up to this size trace on ``SMALL_BATCH_THREADS`` drjit threads
-#: (0, the default, leaves drjit's thread count alone; 1 avoids idle workers
-#: spinning beside the numpy work of a tiny batch but costs a pool resize).
-SMALL_BATCH = 65536
-SMALL_BATCH_THREADS = 0
-
 #: Default vertex budget of a frame's mesh (BVH build ~1-2 s on 2 cores).
 DEFAULT_VERTEX_BUDGET = 1_000_000
 
@@ -502,70 +496,66 @@ class FrameScene:
 
         Returns
         -------
-        Hits, in input order. Batches up to ``SMALL_BATCH`` rays may run on
-        ``SMALL_BATCH_THREADS`` drjit threads (see there).
+        Hits, in input order.
+
+        Notes
+        -----
+        One kernel does it all: the rays go to drjit in input order as
+        float32 columns of one 64-byte-aligned block (a shared origin as
+        1-element arrays, so no value is baked into the kernel), the kernel
+        gathers them in trace order, intersects, and scatters range, normal
+        and triangle back to input order; numpy only widens the results.
         """
         import drjit as dr
 
+        if precision not in ("float32", "float64"):
+            raise ConfigError(f"precision = {precision!r}: expected float32 or float64")
         mi = self.mi
         directions = np.asarray(directions, dtype=float).reshape(-1, 3)
         n = len(directions)
-        origins = np.broadcast_to(np.asarray(origins, dtype=float), (n, 3))
-        if order is None:
-            order = morton_order(directions) if sort else None
-        o_loc = (origins if order is None else origins[order]) - self.offset
-        d_s = directions if order is None else directions[order]
-        cols = []
-        for arr in (o_loc, d_s):
-            for k in range(3):
-                buf = aligned_empty(n, np.float32)
-                buf[:] = arr[:, k]
-                cols.append(mi.Float(buf))
-        ray = mi.Ray3f(mi.Point3f(cols[0], cols[1], cols[2]),
-                       mi.Vector3f(cols[3], cols[4], cols[5]))
-        threads = dr.thread_count()
-        small = n <= SMALL_BATCH and SMALL_BATCH_THREADS and threads > SMALL_BATCH_THREADS
-        if small:
-            dr.set_thread_count(SMALL_BATCH_THREADS)
-        try:
-            if precision == "float64":
-                pi = self.scene.ray_intersect_preliminary(ray, coherent=order is not None)
-                dr.eval(pi.t, pi.prim_index)  # one kernel for both outputs
-                ts = np.array(pi.t, dtype=np.float64)
-                prim_s = np.array(pi.prim_index, dtype=np.int64)
-                nrm_s = None
-            elif precision == "float32":
-                si = self.scene.ray_intersect(ray, ray_flags=+mi.RayFlags.Minimal,
-                                              coherent=order is not None)
-                dr.eval(si.t, si.n, si.prim_index)
-                ts = np.array(si.t, dtype=np.float64)
-                prim_s = np.array(si.prim_index, dtype=np.int64)
-                nrm_s = np.array(si.n, dtype=np.float64).T
-            else:
-                raise ConfigError(f"precision = {precision!r}: expected float32 or float64")
-        finally:
-            if small:
-                dr.set_thread_count(threads)
-        hit_s = np.isfinite(ts) & (ts < 0.5 * SCENE_BOUND)
-        prim = np.full(n, -1, dtype=np.int64)
-        idx = slice(None) if order is None else order
-        prim[idx] = np.where(hit_s, prim_s, -1)
-        if nrm_s is None:
-            return self._refine(origins, directions, prim)
-        ts[~hit_s] = np.nan
-        nrm_s[~hit_s] = np.nan
-        if order is None:
-            t, nrm = ts, nrm_s
+        origins = np.asarray(origins, dtype=float)
+        shared = origins.shape == (3,)
+        if order is None and sort:
+            order = morton_order(directions)
+        if not shared:
+            origins = np.broadcast_to(origins, (n, 3))
+        # a shared origin travels as three 1-element arrays: kernel inputs, not literals
+        cols = _columns(directions, (origins - self.offset).reshape(-1, 3))
+        o_mi = mi.Point3f(*(mi.Float(c) for c in cols[3:6]))
+        d_mi = mi.Vector3f(*(mi.Float(c) for c in cols[:3]))
+        idx = None if order is None else _trace_index(mi, order)
+        if idx is not None:
+            o_mi = dr.gather(mi.Point3f, o_mi, idx) if not shared else o_mi
+            d_mi = dr.gather(mi.Vector3f, d_mi, idx)
+        ray = mi.Ray3f(o_mi, d_mi)
+        coherent = order is not None
+        if precision == "float64":
+            pi = self.scene.ray_intersect_preliminary(ray, coherent=coherent)
+            t_k, n_k, prim_k = pi.t, None, pi.prim_index
         else:
-            t = np.empty(n)
-            t[order] = ts
-            nrm = np.empty((n, 3))
-            nrm[order] = nrm_s
+            si = self.scene.ray_intersect(ray, ray_flags=+mi.RayFlags.Minimal,
+                                          coherent=coherent)
+            t_k, n_k, prim_k = si.t, si.n, si.prim_index
+        hit = dr.isfinite(t_k) & (t_k < 0.5 * SCENE_BOUND)
+        t_k = dr.select(hit, t_k, dr.nan)
+        prim_k = dr.select(hit, mi.Int32(prim_k), -1)
+        outs = [t_k, prim_k] + ([] if n_k is None else [n_k.x, n_k.y, n_k.z])
+        if idx is not None:  # back to input order, in the same kernel
+            outs = [_scatter_back(dr, v, idx, n) for v in outs]
+        dr.eval(*outs)
+        prim = np.array(outs[1], dtype=np.int64)
+        if n_k is None:
+            if shared:
+                origins = np.broadcast_to(origins, (n, 3))
+            return self._refine(origins, directions, prim)
+        t = np.array(outs[0], dtype=np.float64)
+        nrm = np.empty((n, 3))
+        for k in range(3):
+            nrm[:, k] = outs[2 + k].numpy()
         alb = None
         if self.mesh.albedo is not None:
-            alb = np.full(n, np.nan)
-            ok = prim >= 0
-            alb[ok] = self.face_albedo[prim[ok]]
+            alb = self.face_albedo[np.maximum(prim, 0)]
+            alb[prim < 0] = np.nan
         return Hits(t=t, normals=nrm, albedo=alb, prim=prim, origins=origins,
                     directions=directions)
 
@@ -634,6 +624,45 @@ def _sentinel_mesh(mi):
 def _aligned_copy(a, dtype=np.float32):
     out = aligned_empty(a.size, dtype)
     out[:] = a
+    return out
+
+
+def _columns(*arrays) -> list:
+    """float32 columns of (n_i, 3) ``arrays`` in one 64-byte-aligned block (one row per column).
+
+    Rows are padded to a multiple of 16 floats, so every row starts 64-byte
+    aligned (drjit maps aligned numpy memory without recompiling).
+    """
+    stride = -(-max(max(len(a) for a in arrays), 1) // 16) * 16
+    block = aligned_empty(3 * len(arrays) * stride, np.float32).reshape(-1, stride)
+    cols = []
+    for i, a in enumerate(arrays):
+        block[3 * i : 3 * i + 3, : len(a)] = a.T
+        cols += [block[3 * i + k, : len(a)] for k in range(3)]
+    return cols
+
+
+#: drjit copies of recent trace orders, keyed by ``id`` (the numpy array is kept
+#: alive beside its copy, so an id is never reused while cached).
+_INDEX_CACHE: dict = {}
+
+
+def _trace_index(mi, order):
+    """``order`` as a drjit ``UInt32`` (cached for the read-only cached scan orders)."""
+    hit = _INDEX_CACHE.get(id(order))
+    if hit is not None and hit[0] is order:
+        return hit[1]
+    idx = mi.UInt32(_aligned_copy(np.asarray(order), np.uint32))
+    if not np.asarray(order).flags.writeable:  # the sensors' cached orders
+        if len(_INDEX_CACHE) >= 16:
+            _INDEX_CACHE.pop(next(iter(_INDEX_CACHE)))
+        _INDEX_CACHE[id(order)] = (order, idx)
+    return idx
+
+
+def _scatter_back(dr, value, idx, n):
+    out = dr.empty(type(value), n)  # every slot is written: ``idx`` is a permutation
+    dr.scatter(out, value, idx)
     return out
 
 
