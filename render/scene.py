@@ -43,6 +43,14 @@ __all__ = ["Patch", "Footprint", "TerrainMesh", "FrameScene", "Hits", "plan_patc
            "sensor_footprints", "build_mesh",
            "build_scene", "morton_order", "aligned_empty", "DEFAULT_VERTEX_BUDGET"]
 
+#: Ray batches up to this size trace on ``SMALL_BATCH_THREADS`` drjit threads
+#: (0 leaves drjit's thread count alone). A lidar or radar batch is ~1 ms of
+#: work: split over the pool its kernel waits for the slowest worker, which on
+#: a loaded (shared) 2-core machine costs a scheduler time slice (radar 10x10:
+#: 7.7 ms on 2 threads vs 3.8 ms on 1, same run); resizing the pool costs ~0.05 ms.
+SMALL_BATCH = 16384
+SMALL_BATCH_THREADS = 1
+
 #: Default vertex budget of a frame's mesh (BVH build ~1-2 s on 2 cores).
 DEFAULT_VERTEX_BUDGET = 1_000_000
 
@@ -496,7 +504,8 @@ class FrameScene:
 
         Returns
         -------
-        Hits, in input order.
+        Hits, in input order. Batches up to ``SMALL_BATCH`` rays run on
+        ``SMALL_BATCH_THREADS`` drjit threads (see there).
 
         Notes
         -----
@@ -542,16 +551,23 @@ class FrameScene:
         outs = [t_k, prim_k] + ([] if n_k is None else [n_k.x, n_k.y, n_k.z])
         if idx is not None:  # back to input order, in the same kernel
             outs = [_scatter_back(dr, v, idx, n) for v in outs]
-        dr.eval(*outs)
-        prim = np.array(outs[1], dtype=np.int64)
+        threads = dr.thread_count()
+        small = n <= SMALL_BATCH and 0 < SMALL_BATCH_THREADS < threads
+        if small:
+            dr.set_thread_count(SMALL_BATCH_THREADS)
+        try:
+            dr.eval(*outs)
+            prim = np.array(outs[1], dtype=np.int64)  # reading back waits for the kernel
+            t = np.array(outs[0], dtype=np.float64)
+            nrm = None if n_k is None else np.stack([v.numpy() for v in outs[2:]], axis=1)
+        finally:
+            if small:
+                dr.set_thread_count(threads)
         if n_k is None:
             if shared:
                 origins = np.broadcast_to(origins, (n, 3))
             return self._refine(origins, directions, prim)
-        t = np.array(outs[0], dtype=np.float64)
-        nrm = np.empty((n, 3))
-        for k in range(3):
-            nrm[:, k] = outs[2 + k].numpy()
+        nrm = nrm.astype(np.float64)
         alb = None
         if self.mesh.albedo is not None:
             alb = self.face_albedo[np.maximum(prim, 0)]
