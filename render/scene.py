@@ -44,12 +44,15 @@ __all__ = ["Patch", "Footprint", "TerrainMesh", "FrameScene", "Hits", "plan_patc
            "build_scene", "morton_order", "aligned_empty", "DEFAULT_VERTEX_BUDGET"]
 
 #: Ray batches up to this size trace on ``SMALL_BATCH_THREADS`` drjit threads
-#: (0 leaves drjit's thread count alone). A lidar or radar batch is ~1 ms of
-#: work: split over the pool its kernel waits for the slowest worker, which on
-#: a loaded (shared) 2-core machine costs a scheduler time slice (radar 10x10:
-#: 7.7 ms on 2 threads vs 3.8 ms on 1, same run); resizing the pool costs ~0.05 ms.
+#: (0, the default, leaves drjit's thread count alone). A lidar or radar batch is
+#: ~1 ms of work: split over the pool its kernel waits for the slowest worker.
+#: On a 2-core machine loaded by other work, one thread was faster (radar 10x10:
+#: 7.7 ms on 2 threads vs 3.8 ms on 1, same run); on an idle one two threads
+#: are (lidar 100x100: 6.5-9.9 ms vs 11.5-12.2 ms; ray-rate ratio at 10k rays
+#: 0.87-0.96 vs 0.70), so set 1 only for builds sharing the cores.
+#: Resizing the pool costs ~0.05 ms.
 SMALL_BATCH = 16384
-SMALL_BATCH_THREADS = 1
+SMALL_BATCH_THREADS = 0
 
 #: Default vertex budget of a frame's mesh (BVH build ~1-2 s on 2 cores).
 DEFAULT_VERTEX_BUDGET = 1_000_000
