@@ -16,6 +16,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from landsafe.terrain.config import non_negative_int, positive_int
+
 __all__ = ["register"]
 
 
@@ -75,9 +77,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "calibrators on the validation split; write one JSON model file.")
     p.add_argument("dataset", help="dataset folder (landsafe dataset build)")
     p.add_argument("--out", required=True, help="model JSON file to write")
-    p.add_argument("--max-cells", type=int, default=200_000,
+    p.add_argument("--max-cells", type=positive_int, default=200_000,
                    help="at most this many training cells per tier (random subsample)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the subsampling")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the subsampling")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
@@ -107,5 +109,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "safest landing cells.")
     p.add_argument("sample", help="sample folder (one frame of a dataset)")
     p.add_argument("--model", required=True, help="model JSON from landsafe train")
-    p.add_argument("--top", type=int, default=3, help="how many safest cells to list")
+    p.add_argument("--top", type=positive_int, default=3, help="how many safest cells to list")
     p.set_defaults(func=_cmd_assess)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from landsafe.terrain.config import non_negative_int
+from landsafe.terrain.config import non_negative_int, positive_int
 
 __all__ = ["register"]
 
@@ -78,7 +78,8 @@ def register(sub) -> None:
                    help="degrees clockwise from north (default 135)")
     f.add_argument("--noise-seed", type=non_negative_int, default=0, help="sensor noise seed")
     f.add_argument("--no-noise", action="store_true", help="noise-free sensors")
-    f.add_argument("--camera-size", type=int, default=0, help="camera rows = cols (default 1024)")
-    f.add_argument("--vertex-budget", type=int, default=DEFAULT_VERTEX_BUDGET,
+    f.add_argument("--camera-size", type=non_negative_int, default=0,
+                   help="camera rows = cols (default 1024)")
+    f.add_argument("--vertex-budget", type=positive_int, default=DEFAULT_VERTEX_BUDGET,
                    help=f"mesh vertex budget (default {DEFAULT_VERTEX_BUDGET})")
     f.set_defaults(func=_cmd_frame)

@@ -9,10 +9,10 @@ import base64
 import json
 import math
 import shutil
-from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+from _evaluation_helpers import embedded_images
 
 from landsafe.datasets import training as T
 from landsafe.datasets.cli import main
@@ -88,29 +88,18 @@ def test_evidential_failed_sensor_measured(run):
     assert lidar["m_theta_change"] >= -1e-9
 
 
-class _Imgs(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.srcs = []
-
-    def handle_starttag(self, tag, attrs):
-        if tag == "img":
-            self.srcs.append(dict(attrs)["src"])
-
-
 def test_report_opens_and_embeds_figures(run, capsys):
     assert main(["report", str(run["results"]), "--print-table"]) == 0
     out = capsys.readouterr().out
     assert "learned" in out and "report:" in out
     html = (run["results"] / "report.html").read_text()
-    p = _Imgs()
-    p.feed(html)
+    srcs = embedded_images(html)
     m = json.loads((run["results"] / "metrics.json").read_text())
     assert set(m["figures"]) == {"figure1_features", "figure3_fuzzy", "figure4_bayes",
                                  "figure5_evidential", "figure6_decision_fusion", "roc",
                                  "reliability", "histograms"}
-    assert len(p.srcs) == len(m["figures"])
-    for src in p.srcs:
+    assert len(srcs) == len(m["figures"])
+    for src in srcs:
         assert base64.b64decode(src.split(",", 1)[1])[:4] == b"\x89PNG"
     md = (run["results"] / "report.md").read_text().splitlines()
     assert sum(ln.startswith("| learned |") for ln in md) == 3  # one metrics row per tier

@@ -3,10 +3,10 @@
 import base64
 import json
 import math
-from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+from _evaluation_helpers import embedded_images
 from matplotlib.colors import to_rgb
 
 from landsafe.datasets import evaluation as E
@@ -177,23 +177,12 @@ def synthetic_results(tmp_path_factory):
     return out, metrics
 
 
-class _Imgs(HTMLParser):
-    def __init__(self):
-        super().__init__()
-        self.srcs = []
-
-    def handle_starttag(self, tag, attrs):
-        if tag == "img":
-            self.srcs.append(dict(attrs)["src"])
-
-
 def test_report_embeds_every_figure(synthetic_results):
     out, metrics = synthetic_results
     res = R.write_report(out)
-    parser = _Imgs()
-    parser.feed(res["html"].read_text())
-    assert len(parser.srcs) == len(metrics["figures"])
-    for src in parser.srcs:
+    srcs = embedded_images(res["html"].read_text())
+    assert len(srcs) == len(metrics["figures"])
+    for src in srcs:
         assert src.startswith("data:image/png;base64,")
         assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
     md = res["markdown"].read_text()
