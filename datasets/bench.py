@@ -42,7 +42,7 @@ def _machine() -> dict:
 def run_benchmarks(only: list[str] | None = None, out: Path | None = None) -> dict:
     from rich.progress import Progress
 
-    from landsafe.datasets.io import atomic_write_text
+    from landsafe.terrain.fileio import atomic_write_text
 
     stages = sorted({m.split(".")[1] for m in BENCH_MODULES})
     unknown = sorted(set(only or ()) - set(stages))

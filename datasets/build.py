@@ -1,7 +1,7 @@
 """Build a dataset: plan, render shards on workers, commit samples, write the index.
 
-Backends
---------
+Backends (:mod:`landsafe.datasets.build_workers`)
+-------------------------------------------------
 ``workers=0``
     Render in this process (debugging, tests).
 ``workers=N``
@@ -31,158 +31,35 @@ resumed or left samples missing. ``.build.lock`` (empty, never removed: see
 from __future__ import annotations
 
 import fcntl
-import importlib
 import json
-import os
-import queue as queue_mod
 import shutil
 import sys
 import time
-import traceback
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from landsafe.datasets.io import atomic_write_text
+from landsafe.datasets.build_workers import run_dask, run_inline, run_pool
+from landsafe.datasets.card import write_card
 from landsafe.datasets.plan import SampleTask, plan_samples, shard_tasks
-from landsafe.datasets.recipe import Recipe, recipe_from_mapping
+from landsafe.datasets.recipe import Recipe, load_recipe
+from landsafe.datasets.renderer import DEFAULT_RENDERER
 from landsafe.datasets.writer import (
+    MANIFEST,
     PARTIAL,
     SUMS,
-    commit_sample,
-    commit_terrain_files,
-    encode_sample,
+    BuildError,
+    manifest_line,
     sha256_file,
     verify_sample_dir,
 )
 from landsafe.terrain.config import LandsafeError
+from landsafe.terrain.fileio import atomic_write_text
 
-__all__ = [
-    "BuildError",
-    "BuildReport",
-    "build",
-    "DEFAULT_RENDERER",
-    "MANIFEST",
-    "render_shard",
-    "manifest_line",
-]
+__all__ = ["BuildReport", "build"]
 
-#: The per-sample render function used unless told otherwise: ``module:attribute``
-#: naming a class ``(recipe) -> obj`` with ``obj.render(task) -> SampleData``.
-DEFAULT_RENDERER = "landsafe.datasets.renderer:MitsubaRenderer"
-MANIFEST = "manifest.jsonl"
 LOCK = ".build.lock"
-
-
-class BuildError(LandsafeError):
-    """The build cannot proceed (every sample failed, another build holds the folder...)."""
-
-
-# -- worker side ----------------------------------------------------------------
-
-_STATE: dict = {"renderers": {}, "events": None, "parent": None}
-
-
-def _load_renderer_class(spec: str):
-    module, _, attr = spec.partition(":")
-    if not attr:
-        raise BuildError(f"renderer {spec!r}: expected 'module:attribute'")
-    return getattr(importlib.import_module(module), attr)
-
-
-def _renderer(spec: str, recipe_map: dict):
-    recipe = recipe_from_mapping(recipe_map, check_deep=False)
-    key = (spec, recipe.hash)
-    cache = _STATE["renderers"]
-    if key not in cache:
-        cache.clear()  # one recipe at a time per process; drop the old one first
-        cache[key] = _load_renderer_class(spec)(recipe)
-    return cache[key]
-
-
-def _init_worker(events, threads: int) -> None:
-    _STATE["events"] = events
-    _STATE["parent"] = os.getppid()
-    os.environ.setdefault("LANDSAFE_RENDER_THREADS", str(threads))
-
-
-def manifest_line(task: SampleTask, meta: dict, digest: str) -> dict:
-    """The manifest record of a committed sample."""
-    return {
-        "sample": task.sample_id,
-        "split": task.split,
-        "terrain": task.terrain_id,
-        "terrain_seed": task.seeds()["terrain"]["seed"],
-        "descent": task.descent,
-        "frame": task.frame,
-        "tier": int(meta.get("tier", task.tier)),
-        "altitude_m": meta.get("altitude_m", task.altitude_m),
-        "path": task.path,
-        "sha256": digest,
-        **({"renderer": meta["renderer"]} if "renderer" in meta else {}),
-        **{k: v for k, v in sorted(meta.get("summary", {}).items())},
-    }
-
-
-def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
-                 out: str | None) -> list[dict]:
-    """Render a shard of samples; the unit of work of every backend.
-
-    Parameters
-    ----------
-    tasks : list of dict
-        :meth:`SampleTask.to_dict` of each sample.
-    recipe_map : dict
-        The recipe as a mapping.
-    renderer : str
-        ``module:attribute`` of the renderer class.
-    out : str or None
-        Dataset root to commit samples into; ``None`` returns the files as
-        bytes instead (Dask: the client commits them).
-
-    Returns
-    -------
-    list of dict
-        One result per sample: ``sample``, ``ok``, ``seconds`` and either
-        ``line`` (manifest record; plus ``files`` / ``terrain_files`` bytes
-        when ``out`` is None) or ``error`` with the sample's ``seeds``.
-    """
-    results = []
-    for td in tasks:
-        if _STATE["parent"] is not None and os.getppid() != _STATE["parent"]:
-            os._exit(1)  # the build process died (killed): stop instead of racing a rerun
-        task = SampleTask.from_dict(td)
-        t0 = time.perf_counter()
-        res: dict = {"sample": task.sample_id, "path": task.path}
-        try:
-            data = _renderer(renderer, recipe_map).render(task)
-            data.meta["renderer"] = renderer  # the card names what really rendered it
-            files = encode_sample(data)
-            if out is not None:
-                commit_terrain_files(out, task.terrain_id, data.terrain_files)
-                digest = commit_sample(out, task.path, files)
-            else:
-                from landsafe.datasets.writer import sha256_bytes
-
-                digest = sha256_bytes(files[SUMS])
-                res["files"] = files
-                res["terrain_files"] = data.terrain_files
-            res.update(ok=True, line=manifest_line(task, data.meta, digest))
-        except Exception as exc:  # reported per sample; the build goes on
-            res.update(ok=False, seeds=task.seeds(),
-                       error=f"{type(exc).__name__}: {exc}",
-                       traceback=traceback.format_exc(limit=8))
-        res["seconds"] = time.perf_counter() - t0
-        res["finished_at"] = time.time()
-        res["pid"] = os.getpid()
-        events = _STATE["events"]
-        if events is not None:
-            events.put({k: v for k, v in res.items() if k not in ("files", "terrain_files")})
-        results.append(res)
-    return results
 
 
 # -- driver side ----------------------------------------------------------------
@@ -280,8 +157,6 @@ def _prepare_root(out: Path, recipe: Recipe) -> None:
     rec = out / "recipe.toml"
     text = recipe.to_toml()
     if rec.exists() and rec.read_text("utf-8") != text:
-        from landsafe.datasets.recipe import load_recipe
-
         try:
             old = load_recipe(rec).hash
         except LandsafeError:
@@ -349,106 +224,6 @@ class _Tracker:
                 f"{first.get('traceback', '')}".rstrip())
 
 
-def _run_inline(shards, recipe_map, renderer, out, tracker):
-    for shard in shards:
-        for res in render_shard([t.to_dict() for t in shard], recipe_map, renderer, str(out)):
-            tracker.add(res)
-
-
-def _drain(events, tracker) -> None:
-    while True:
-        try:
-            tracker.add(events.get_nowait())
-        except queue_mod.Empty:
-            return
-
-
-def _run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recycle: int):
-    """Render ``shards`` on ``workers`` spawned processes, recycled every ``recycle`` shards.
-
-    Workers are recycled by generations: one executor renders at most
-    ``workers * recycle`` shards, then shuts down (its processes exit, taking
-    Mitsuba's grown JIT state with them) and a fresh one takes the next
-    generation. ``ProcessPoolExecutor(max_tasks_per_child=...)`` is not used:
-    on CPython 3.11-3.13 it stops replacing retired workers and deadlocks
-    (CPython gh-115634). A shard whose worker died is retried once.
-    """
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    threads = max(1, (os.cpu_count() or 1) // workers)
-    pending_shards = list(shards)
-    per_generation = max(1, workers * recycle)
-    attempts: Counter = Counter()
-    events = ctx.Queue()
-    while pending_shards:
-        generation = pending_shards[:per_generation]
-        pending_shards = pending_shards[per_generation:]
-        broken: list[list[SampleTask]] = []
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                 initializer=_init_worker, initargs=(events, threads)) as pool:
-            futures = {pool.submit(render_shard, [t.to_dict() for t in s], recipe_map,
-                                   renderer, str(out)): s for s in generation}
-            try:
-                while futures:
-                    done, _ = wait(list(futures), timeout=0.2, return_when=FIRST_COMPLETED)
-                    _drain(events, tracker)
-                    for fut in done:
-                        shard = futures.pop(fut)
-                        try:
-                            for res in fut.result():
-                                tracker.add(res)
-                        except BrokenProcessPool:
-                            broken.append(shard)
-            except BaseException:
-                for fut in futures:
-                    fut.cancel()
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    proc.kill()
-                raise
-        _drain(events, tracker)
-        retry = []
-        for shard in broken:
-            left = [t for t in shard if t.sample_id not in tracker.results]
-            attempts[shard[0].sample_id] += 1
-            if not left:
-                continue
-            if attempts[shard[0].sample_id] < 2:
-                retry.append(left)
-            else:
-                for t in left:
-                    tracker.add({"sample": t.sample_id, "path": t.path, "ok": False,
-                                 "seeds": t.seeds(), "seconds": 0.0,
-                                 "error": "worker process died (twice) rendering this shard"})
-        pending_shards = retry + pending_shards
-
-
-def _run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler):
-    from distributed import Client, as_completed
-
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler, timeout=30)
-    try:
-        futures = [client.submit(render_shard, [t.to_dict() for t in s], recipe_map, renderer,
-                                 None, pure=False, retries=1) for s in shards]
-        by_key = {f.key: s for f, s in zip(futures, shards, strict=True)}
-        for fut in as_completed(futures):
-            try:
-                results = fut.result()
-            except Exception as exc:
-                results = [{"sample": t.sample_id, "path": t.path, "ok": False,
-                            "seeds": t.seeds(), "seconds": 0.0,
-                            "error": f"dask task failed: {type(exc).__name__}: {exc}"}
-                           for t in by_key[fut.key]]
-            for res in results:
-                if res["ok"]:
-                    commit_terrain_files(out, res["line"]["terrain"], res.pop("terrain_files"))
-                    commit_sample(out, res["path"], res.pop("files"))
-                tracker.add(res)
-    finally:
-        if not isinstance(scheduler, Client):
-            client.close()
-
-
 def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
                  report, *, workers, scheduler, recycle) -> _Tracker:
     """Render the missing samples with the chosen backend; the tracker holds the results."""
@@ -460,11 +235,11 @@ def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, ou
         if not todo:
             return tracker
         if scheduler is not None:
-            _run_dask(shards, recipe_map, renderer, out, tracker, scheduler=scheduler)
+            run_dask(shards, recipe_map, renderer, out, tracker, scheduler=scheduler)
         elif workers <= 0:
-            _run_inline(shards, recipe_map, renderer, out, tracker)
+            run_inline(shards, recipe_map, renderer, out, tracker)
         else:
-            _run_pool(shards, recipe_map, renderer, out, tracker,
+            run_pool(shards, recipe_map, renderer, out, tracker,
                       workers=min(workers, len(shards)), recycle=recycle)
             tracker.progress.refresh()
     return tracker
@@ -504,8 +279,6 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
     BuildError
         If every sample fails, or the folder holds another recipe's dataset.
     """
-    from landsafe.datasets.card import write_card
-
     out = Path(out)
     t_start = time.perf_counter()
     recipe_map = recipe.to_mapping()

@@ -9,9 +9,9 @@ from __future__ import annotations
 from collections import defaultdict
 from pathlib import Path
 
-from landsafe.datasets.build import DEFAULT_RENDERER
-from landsafe.datasets.io import atomic_write_text
 from landsafe.datasets.recipe import SPLITS, Recipe
+from landsafe.datasets.renderer import DEFAULT_RENDERER
+from landsafe.terrain.fileio import atomic_write_text
 
 __all__ = ["render_card", "write_card"]
 

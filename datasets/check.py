@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.datasets.exr import read_exr
 from landsafe.datasets.writer import SUMS, sha256_file, verify_sample_dir
 from landsafe.terrain.config import LandsafeError
+from landsafe.terrain.exr import read_exr
 
 __all__ = ["CheckReport", "check_dataset", "check_sample"]
 

@@ -20,7 +20,7 @@ COMMAND_MODULES = (
     "landsafe.terrain.cli",
     "landsafe.render.cli",
     "landsafe.datasets.dataset_cli",
-    "landsafe.datasets.evaluation_cli",
+    "landsafe.datasets.evaluation.cli",
     "landsafe.datasets.bench",
 )
 

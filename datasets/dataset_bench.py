@@ -25,8 +25,9 @@ import os
 import tempfile
 from pathlib import Path
 
-from landsafe.datasets.build import DEFAULT_RENDERER, build
+from landsafe.datasets.build import build
 from landsafe.datasets.recipe import recipe_from_mapping
+from landsafe.datasets.renderer import DEFAULT_RENDERER
 
 __all__ = ["BENCHMARKS", "BENCH_RECIPE", "throughput"]
 

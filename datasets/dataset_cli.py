@@ -7,30 +7,30 @@ import json
 import sys
 from pathlib import Path
 
-from landsafe.terrain.config import non_negative_int, positive_int
+from landsafe.datasets.build import build
+from landsafe.datasets.check import check_dataset
+from landsafe.datasets.reader import open_dataset
+from landsafe.datasets.recipe import load_recipe
+from landsafe.datasets.renderer import DEFAULT_RENDERER
+from landsafe.datasets.table import write_cell_table
+from landsafe.terrain.argtypes import non_negative_int, positive_int
+from landsafe.terrain.fileio import atomic_write_text
 
 __all__ = ["register"]
 
 
 def _build(args) -> int:
-    from landsafe.datasets.build import DEFAULT_RENDERER, build
-    from landsafe.datasets.recipe import load_recipe
-
     recipe = load_recipe(args.recipe, seed=args.seed)
     out = Path(args.out) if args.out else Path("build") / "datasets" / recipe.name
     report = build(recipe, out, workers=args.workers, scheduler=args.scheduler,
                    renderer=args.renderer or DEFAULT_RENDERER, shard_size=args.shard_size,
                    recycle=args.recycle, show_progress=not args.quiet)
     if args.report:
-        from landsafe.datasets.io import atomic_write_text
-
         atomic_write_text(args.report, json.dumps(report.to_dict(), indent=2))
     return 1 if report.failed else 0
 
 
 def _check(args) -> int:
-    from landsafe.datasets.check import check_dataset
-
     report = check_dataset(args.dir, progress=not args.quiet)
     for p in report.problems:
         print(p)
@@ -43,16 +43,12 @@ def _check(args) -> int:
 
 
 def _table(args) -> int:
-    from landsafe.datasets.table import write_cell_table
-
     n = write_cell_table(args.dir, args.out)
     print(f"wrote {args.out}: {n} cells")
     return 0
 
 
 def _info(args) -> int:
-    from landsafe.datasets.reader import open_dataset
-
     ds = open_dataset(args.dir)
     counts = ds.counts()
     info = {

@@ -9,10 +9,26 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
-from landsafe.datasets.recipe import SPLITS, Recipe, tier_of_altitude
-from landsafe.datasets.seeds import SENSORS, descent_stream, frame_stream, terrain_stream
+import numpy as np
 
-__all__ = ["SampleTask", "plan_samples", "shard_tasks", "frame_schedule", "terrain_split"]
+from landsafe.datasets.recipe import (
+    SPLITS,
+    Recipe,
+    descent_params,
+    sensor_rig,
+    tier_of_altitude,
+)
+from landsafe.datasets.seeds import (
+    NOISE_STREAMS,
+    Stream,
+    descent_stream,
+    frame_stream,
+    terrain_stream,
+)
+from landsafe.render.descent import Descent
+
+__all__ = ["SampleTask", "plan_samples", "shard_tasks", "frame_schedule", "default_schedule",
+           "terrain_split"]
 
 
 @dataclass(frozen=True)
@@ -56,23 +72,42 @@ class SampleTask:
         """Sample folder relative to the dataset root."""
         return f"samples/{self.split}/{self.sample_id}"
 
-    def seeds(self) -> dict:
-        """Every stream seed of this sample, with its spawn key (recorded in meta.json)."""
+    def streams(self) -> dict[str, Stream]:
+        """Every random stream of this sample by name (the tree of :mod:`~landsafe.datasets.seeds`).
+
+        ``terrain``, ``terrain_draw``, ``trajectory``, ``sun``, ``site``,
+        ``frame`` and the frame's children :data:`~landsafe.datasets.seeds.NOISE_STREAMS`.
+        """
         t = terrain_stream(self.root_seed, self.terrain)
         d = descent_stream(self.root_seed, self.terrain, self.descent)
         f = frame_stream(self.root_seed, self.terrain, self.descent, self.frame)
         out = {
-            "root": self.root_seed,
-            "terrain": t.child(0).to_dict(),
-            "terrain_draw": t.child(1).to_dict(),
-            "trajectory": d.child(0).to_dict(),
-            "sun": d.child(1).to_dict(),
-            "site": d.child(2).to_dict(),
-            "frame": f.to_dict(),
+            "terrain": t.child(0),
+            "terrain_draw": t.child(1),
+            "trajectory": d.child(0),
+            "sun": d.child(1),
+            "site": d.child(2),
+            "frame": f,
         }
-        for i, s in enumerate(SENSORS):
-            out[s] = f.child(i).to_dict()
+        for i, s in enumerate(NOISE_STREAMS):
+            out[s] = f.child(i)
         return out
+
+    def stream(self, name: str) -> Stream:
+        """The stream ``name`` of :meth:`streams` (``.sequence`` for APIs that spawn)."""
+        streams = self.streams()
+        if name not in streams:
+            raise KeyError(f"stream {name!r}: expected one of {', '.join(streams)}")
+        return streams[name]
+
+    def rng(self, name: str) -> np.random.Generator:
+        """A generator on the stream ``name`` (``sun``, ``site``, ``terrain_draw``...)."""
+        return self.stream(name).rng()
+
+    def seeds(self) -> dict:
+        """Every stream seed of this sample, with its spawn key (recorded in meta.json)."""
+        return {"root": self.root_seed,
+                **{name: s.to_dict() for name, s in self.streams().items()}}
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -99,9 +134,18 @@ def frame_schedule(recipe: Recipe) -> list[tuple[float, int]]:
     alts = sorted(recipe.descent.altitudes_m, reverse=True)
     if alts:
         return [(float(a), tier_of_altitude(a)) for a in alts]
-    from landsafe.datasets.renderer import default_schedule
-
     return default_schedule(recipe)
+
+
+def default_schedule(recipe: Recipe) -> list[tuple[float, int]]:
+    """(altitude_m, tier) of the frames of the recipe's trajectory (no explicit schedule).
+
+    The frame times and altitudes of the default trajectory are methods of
+    :class:`landsafe.render.Descent`, not of its spec, so a whole descent
+    (seed 0: the altitudes do not depend on the seed) is built to read them.
+    """
+    descent = Descent(descent_params(recipe), rig=sensor_rig(recipe), seed=0)
+    return [(float(f.altitude), int(f.tier)) for f in descent.frames]
 
 
 def plan_samples(recipe: Recipe) -> list[SampleTask]:

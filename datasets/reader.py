@@ -23,51 +23,30 @@ from __future__ import annotations
 import json
 from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
-from landsafe.datasets.exr import read_exr
 from landsafe.datasets.layers import SENSOR_LAYERS, decode_layer, join_truth
+from landsafe.render.observation import OnboardObservation
 from landsafe.terrain.config import LandsafeError
+from landsafe.terrain.exr import read_exr
+from landsafe.terrain.grid import SafetyGrid
+from landsafe.terrain.lander import LanderSpec
 
-__all__ = ["open_dataset", "Dataset", "Sample", "OnboardObservation", "CellLabels", "TorchView"]
+__all__ = ["open_dataset", "open_sample", "Dataset", "Sample", "OnboardInputs",
+           "OnboardObservation", "CellLabels", "TorchView"]
 
 
-@dataclass(frozen=True, slots=True)
-class OnboardObservation:
-    """A stored frame's onboard view: what the spacecraft measured, nothing true.
+class OnboardInputs(NamedTuple):
+    """The onboard inputs of one frame, in the order ``OnboardPipeline.run`` takes them."""
 
-    The fields are those of ``render_frame``'s :class:`landsafe.render.Observation`
-    that onboard code may read (``landsafe.render.observation.ONBOARD_ARRAYS``)
-    plus ``meta``: ``camera``, ``lidar_range``, ``lidar_intensity``,
-    ``radar_range`` float32 arrays (NaN = invalid / inactive),
-    ``camera_counts`` uint16 or None, ``radar_waveform`` (rows, cols, n_bins)
-    and ``radar_window_start`` or None, ``meta`` the onboard-safe frame
-    metadata (``meta.json["onboard"]``).
-
-    There is no ``truth`` attribute and no reference back to the sample or
-    its folder (frozen, slotted: none can be attached), so fusion code handed
-    this object cannot reach the truth layers. Evaluation code reads truth
-    from ``Sample.truth``.
-    """
-
-    camera: np.ndarray
-    camera_counts: np.ndarray | None
-    lidar_range: np.ndarray
-    lidar_intensity: np.ndarray
-    radar_range: np.ndarray
+    observation: OnboardObservation
     meta: dict
-    radar_waveform: np.ndarray | None = None
-    radar_window_start: np.ndarray | None = None
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Onboard sensor arrays by name (``None`` entries left out)."""
-        from landsafe.render.observation import ONBOARD_ARRAYS  # lazy: render imports are slow
-
-        return {k: getattr(self, k) for k in ONBOARD_ARRAYS if getattr(self, k) is not None}
+    grid: SafetyGrid
+    lander: LanderSpec
 
 
 class CellLabels:
@@ -168,14 +147,18 @@ class Sample:
         return CellLabels({c.split(".", 1)[1]: a for c, a in chans.items()})
 
     @cached_property
-    def grid(self):
-        """The sample's SafetyGrid (a dict if landsafe.terrain has no SafetyGrid)."""
-        g = self.meta["grid"]
-        try:
-            from landsafe.terrain import SafetyGrid
-        except ImportError:
-            return dict(g)
-        return SafetyGrid.from_dict(g) if hasattr(SafetyGrid, "from_dict") else SafetyGrid(**g)
+    def grid(self) -> SafetyGrid:
+        """The sample's safety grid (laid out from the navigation pose)."""
+        return SafetyGrid.from_dict(self.meta["grid"])
+
+    @cached_property
+    def lander(self) -> LanderSpec:
+        """The lander the labels were made for (and the onboard chain assumes)."""
+        return LanderSpec.coerce(self.meta.get("lander"))
+
+    def onboard_inputs(self) -> OnboardInputs:
+        """What the onboard chain reads for this frame; nothing true is in it."""
+        return OnboardInputs(self.observation, self.observation.meta, self.grid, self.lander)
 
     def as_dict(self, *, truth: bool = False) -> dict:
         """Plain dict of numpy arrays and scalars (for a DataLoader's default collate).
@@ -301,3 +284,16 @@ class TorchView:
 def open_dataset(root: str | Path) -> Dataset:
     """Open the dataset in folder ``root`` (exported as ``landsafe.datasets.open``)."""
     return Dataset(root)
+
+
+def open_sample(sample_dir: str | Path) -> Sample:
+    """A :class:`Sample` for one sample folder, outside its dataset's manifest."""
+    sample_dir = Path(sample_dir)
+    meta_path = sample_dir / "meta.json"
+    if not meta_path.is_file():
+        raise LandsafeError(f"{sample_dir}: not a sample folder (no meta.json)")
+    meta = json.loads(meta_path.read_text())
+    record = {"sample": meta.get("sample", sample_dir.name), "path": sample_dir.name,
+              "split": meta.get("split", "?"), "tier": meta.get("tier", 0),
+              "terrain": meta.get("terrain", "?")}
+    return Sample(sample_dir.parent, record)

@@ -36,20 +36,30 @@ default would be meaningless; see the dataclasses for defaults and ranges)::
 :func:`load_recipe` accepts a path or the name of a shipped recipe
 (``small``, ``paper``). Everything that can be checked without rendering is
 checked on load: unknown keys, negative counts, ranges with lo > hi, frame
-altitudes above the trajectory top, and (once the terrain / render packages
-are importable) the pass-through tables against their own dataclasses.
+altitudes above the trajectory top, and the pass-through tables against the
+terrain and render dataclasses that consume them (:func:`check_recipe`).
+
+This module also turns a recipe into those components' configurations
+(:func:`sensor_rig`, :func:`lander_spec`, :func:`descent_params`,
+:func:`terrain_spec_with`); the per-sample random draws are in
+:mod:`landsafe.datasets.sampling`.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from landsafe.render.descent import DescentSpec
+from landsafe.render.sensors import SensorRig
+from landsafe.terrain import LanderSpec, TerrainSpec
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
@@ -73,7 +83,12 @@ __all__ = [
     "recipe_to_toml",
     "tier_of_altitude",
     "flatten_vary",
-    "check_recipe_deep",
+    "is_uniform_range",
+    "check_recipe",
+    "descent_params",
+    "sensor_rig",
+    "lander_spec",
+    "terrain_spec_with",
 ]
 
 #: Split names, in the order terrains are numbered.
@@ -126,6 +141,12 @@ def flatten_vary(vary: dict, prefix: str = "") -> dict[str, list]:
     return out
 
 
+def is_uniform_range(choice: list) -> bool:
+    """Whether a ``[terrain.vary]`` entry is ``[lo, hi]`` (drawn uniformly), not choices."""
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in choice)
+    return numeric and len(choice) == 2
+
+
 def _check_vary(vary: Any) -> None:
     if not isinstance(vary, dict):
         raise ConfigError(f"terrain.vary = {vary!r}: expected a table of key = [lo, hi] or choices")
@@ -133,8 +154,7 @@ def _check_vary(vary: Any) -> None:
         where = f"terrain.vary.{key} = {value!r}"
         if not isinstance(value, list) or not value:
             raise ConfigError(f"{where}: expected [lo, hi] (uniform) or a list of choices")
-        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-        if numeric and len(value) == 2:
+        if is_uniform_range(value):
             lo, hi = value
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ConfigError(f"{where}: expected [lo, hi] with finite lo <= hi")
@@ -259,24 +279,84 @@ def recipe_from_mapping(data: dict, *, check_deep: bool = True) -> Recipe:
 
     ``check_deep`` also checks the pass-through tables (terrain spec and its
     draws, rig, lander, descent parameters) against the terrain and render
-    packages' own dataclasses.
+    packages' own dataclasses (:func:`check_recipe`).
     """
     recipe = from_mapping(Recipe, data)
     if check_deep:
-        check_recipe_deep(recipe)
+        check_recipe(recipe)
     return recipe
 
 
-def check_recipe_deep(recipe: Recipe) -> None:
+# -- recipe -> component configurations -------------------------------------------
+
+def _set_dotted(d: dict, dotted: str, value) -> None:
+    *head, last = dotted.split(".")
+    for h in head:
+        nxt = d.get(h)
+        if not isinstance(nxt, dict):
+            nxt = d[h] = {}
+        d = nxt
+    d[last] = value
+
+
+def terrain_spec_with(recipe: Recipe, values: dict) -> dict:
+    """``terrain.spec`` (a copy) with the dotted keys of ``values`` set, in their order."""
+    spec = copy.deepcopy(recipe.terrain.spec)
+    for key, value in values.items():
+        _set_dotted(spec, key, value)
+    return spec
+
+
+def descent_params(recipe: Recipe) -> dict:
+    """Mapping for ``landsafe.render.DescentSpec`` from ``[descent]``."""
+    d = recipe.descent
+    out = dict(d.params)
+    for key in ("start_altitude", "frame_altitudes"):
+        if key in out:
+            raise ConfigError(f"descent.params.{key}: set it with descent."
+                              f"{'top_altitude_m' if key == 'start_altitude' else 'altitudes_m'}")
+    out["start_altitude"] = float(d.top_altitude_m)
+    if d.altitudes_m:
+        out["frame_altitudes"] = sorted((float(a) for a in d.altitudes_m), reverse=True)
+    return out
+
+
+def sensor_rig(recipe: Recipe) -> SensorRig:
+    """The :class:`landsafe.render.SensorRig` of ``[rig]``."""
+    return SensorRig.from_mapping(recipe.rig)
+
+
+def lander_spec(recipe: Recipe) -> LanderSpec:
+    """The :class:`landsafe.terrain.LanderSpec` of ``[lander]``."""
+    return from_mapping(LanderSpec, recipe.lander)
+
+
+def _wrap(section: str, fn: Callable[[], Any]) -> Any:
+    try:
+        return fn()
+    except ConfigError as exc:
+        raise ConfigError(f"[{section}] {exc}") from None
+
+
+def check_recipe(recipe: Recipe) -> None:
     """Check the pass-through tables with the classes that consume them.
 
-    Done before any rendering so a typo in ``[rig]`` fails in the first second,
-    not in a worker after the JIT warm-up. A package that is not importable
-    yet is skipped (its tables are then checked when the build renders).
+    Terrain spec (with the lowest, highest and every choice of each draw),
+    rig, descent parameters and lander. Done before any rendering so a typo
+    in ``[rig]`` fails in the first second, not in a worker after the JIT
+    warm-up.
     """
-    from landsafe.datasets import renderer
-
-    renderer.check_recipe(recipe)
+    variants: list[dict] = [{}]
+    for key, choice in flatten_vary(recipe.terrain.vary).items():
+        values = [choice[0], choice[-1]] if is_uniform_range(choice) else list(choice)
+        variants += [{key: v} for v in values]
+    for variant in variants:
+        spec = terrain_spec_with(recipe, variant)
+        where = "terrain.spec" + (f" with terrain.vary {variant}" if variant else "")
+        _wrap(where, lambda spec=spec: TerrainSpec.from_mapping(spec))
+    _wrap("rig", lambda: sensor_rig(recipe))
+    _wrap("descent", lambda: from_mapping(DescentSpec, descent_params(recipe)))
+    _wrap("lander", lambda: lander_spec(recipe))
 
 
 def shipped_recipes() -> dict[str, Path]:

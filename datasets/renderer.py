@@ -1,184 +1,46 @@
 """The per-sample render function: terrain + descent + sensors -> :class:`SampleData`.
 
-:class:`MitsubaRenderer` is the default renderer of a build. A worker
-process builds one and keeps it for many samples: Mitsuba is imported (and
-its JIT warmed) once, and the terrain of the last descent is kept, so the
-frames of one shard share it.
+:class:`MitsubaRenderer` is the default renderer of a build
+(:data:`DEFAULT_RENDERER`). A worker process builds one and keeps it for
+many samples: Mitsuba is imported (and its JIT warmed) once, and the terrain
+of the last descent is kept, so the frames of one shard share it.
 
 A renderer is any class ``Renderer(recipe)`` with ``render(task) ->
 SampleData``; :func:`assemble_sample` turns an observation and its labels
 into one in the on-disk schema (:mod:`landsafe.datasets.layers`), so other
 renderers (tests use a cheap synthetic one) write exactly the same layout.
+The recipe's random draws (terrain spec, sun, target) are in
+:mod:`landsafe.datasets.sampling`.
 """
 
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
 
 from landsafe.datasets.layers import label_layers, layer_schema, observation_layers, truth_layers
 from landsafe.datasets.plan import SampleTask
-from landsafe.datasets.recipe import Recipe, flatten_vary
+from landsafe.datasets.recipe import Recipe, descent_params, lander_spec, sensor_rig
+from landsafe.datasets.sampling import draw_sun, draw_target, draw_terrain_spec
 from landsafe.datasets.writer import SampleData, dumps_json
-from landsafe.terrain.config import ConfigError, from_mapping
+from landsafe.render import Sun, frame_grid
+from landsafe.render._mitsuba import mitsuba
+from landsafe.render.descent import Descent
+from landsafe.render.render import render_frame
+from landsafe.terrain import Terrain, TerrainSpec, ground_truth
+from landsafe.terrain.config import to_mapping
 
 __all__ = [
+    "DEFAULT_RENDERER",
     "MitsubaRenderer",
     "assemble_sample",
-    "check_recipe",
-    "default_schedule",
-    "descent_params",
-    "draw_terrain_spec",
-    "draw_sun",
-    "draw_target",
     "label_summary",
 ]
 
-
-# -- recipe -> component configs ----------------------------------------------------
-
-def _set_dotted(d: dict, dotted: str, value) -> None:
-    *head, last = dotted.split(".")
-    for h in head:
-        nxt = d.get(h)
-        if not isinstance(nxt, dict):
-            nxt = d[h] = {}
-        d = nxt
-    d[last] = value
-
-
-def _draw(rng: np.random.Generator, spec: list):
-    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in spec)
-    if numeric and len(spec) == 2:
-        lo, hi = spec
-        if isinstance(lo, int) and isinstance(hi, int):
-            return int(rng.integers(lo, hi + 1))
-        return float(rng.uniform(lo, hi))
-    return spec[int(rng.integers(len(spec)))]
-
-
-def draw_terrain_spec(recipe: Recipe, task: SampleTask) -> dict:
-    """The TerrainSpec mapping of a task's terrain: ``terrain.spec`` plus the draws.
-
-    Draws come from the terrain's ``terrain_draw`` stream in sorted key
-    order, so they depend only on the root seed and the terrain number.
-    """
-    import copy
-
-    spec = copy.deepcopy(recipe.terrain.spec)
-    rng = np.random.default_rng(np.random.SeedSequence(
-        task.root_seed, spawn_key=tuple(task.seeds()["terrain_draw"]["spawn_key"])))
-    for key, choice in sorted(flatten_vary(recipe.terrain.vary).items()):
-        _set_dotted(spec, key, _draw(rng, choice))
-    return spec
-
-
-def _stream_rng(task: SampleTask, name: str) -> np.random.Generator:
-    key = tuple(task.seeds()[name]["spawn_key"])
-    return np.random.default_rng(np.random.SeedSequence(task.root_seed, spawn_key=key))
-
-
-def draw_sun(recipe: Recipe, task: SampleTask) -> tuple[float, float]:
-    """(elevation_deg, azimuth_deg) of a task's descent, uniform in the recipe ranges."""
-    rng = _stream_rng(task, "sun")
-    el = float(rng.uniform(*recipe.sun.elevation_deg))
-    az = float(rng.uniform(*recipe.sun.azimuth_deg)) % 360.0
-    return el, az
-
-
-def draw_target(recipe: Recipe, task: SampleTask) -> tuple[float, float]:
-    """Touchdown target (x, y), m: uniform in the disc of ``descent.target_radius_m``."""
-    rng = _stream_rng(task, "site")
-    r = recipe.descent.target_radius_m * math.sqrt(float(rng.uniform()))
-    a = float(rng.uniform(0.0, 2.0 * math.pi))
-    return r * math.cos(a), r * math.sin(a)
-
-
-def descent_params(recipe: Recipe) -> dict:
-    """Mapping for ``landsafe.render.DescentSpec`` from ``[descent]``."""
-    d = recipe.descent
-    out = dict(d.params)
-    for key in ("start_altitude", "frame_altitudes"):
-        if key in out:
-            raise ConfigError(f"descent.params.{key}: set it with descent."
-                              f"{'top_altitude_m' if key == 'start_altitude' else 'altitudes_m'}")
-    out["start_altitude"] = float(d.top_altitude_m)
-    if d.altitudes_m:
-        out["frame_altitudes"] = sorted((float(a) for a in d.altitudes_m), reverse=True)
-    return out
-
-
-def _rig(recipe: Recipe):
-    from landsafe.render.sensors import SensorRig
-
-    return SensorRig.from_mapping(recipe.rig)
-
-
-def _lander(recipe: Recipe):
-    from landsafe.terrain import LanderSpec
-
-    return from_mapping(LanderSpec, recipe.lander)
-
-
-def _wrap(section: str, fn):
-    try:
-        return fn()
-    except ConfigError as exc:
-        raise ConfigError(f"[{section}] {exc}") from None
-
-
-def check_recipe(recipe: Recipe) -> None:
-    """Validate the pass-through tables with the classes that consume them.
-
-    Terrain spec (with the lowest, highest and every choice of each draw),
-    rig, lander and descent parameters. Packages not importable yet are skipped.
-    """
-    try:
-        from landsafe.terrain import TerrainSpec
-    except ImportError:
-        TerrainSpec = None
-    if TerrainSpec is not None:
-        vary = flatten_vary(recipe.terrain.vary)
-        variants = [{}]
-        for key, choice in vary.items():
-            numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in choice)
-            values = [choice[0], choice[-1]] if numeric and len(choice) == 2 else list(choice)
-            variants += [{key: v} for v in values]
-        import copy
-
-        for variant in variants:
-            spec = copy.deepcopy(recipe.terrain.spec)
-            for k, v in variant.items():
-                _set_dotted(spec, k, v)
-            where = "terrain.spec" + (f" with terrain.vary {variant}" if variant else "")
-            _wrap(where, lambda spec=spec: TerrainSpec.from_mapping(spec))
-    try:
-        import landsafe.render.sensors  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        rig = _wrap("rig", lambda: _rig(recipe))
-        from landsafe.render.descent import DescentSpec
-
-        _wrap("descent", lambda: from_mapping(DescentSpec, descent_params(recipe)))
-        del rig
-    try:
-        from landsafe.terrain import LanderSpec  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        _wrap("lander", lambda: _lander(recipe))
-
-
-def default_schedule(recipe: Recipe) -> list[tuple[float, int]]:
-    """(altitude_m, tier) of the frames of the recipe's trajectory (no explicit schedule)."""
-    from landsafe.render.descent import Descent
-
-    rig = _rig(recipe)
-    descent = Descent(descent_params(recipe), rig=rig, seed=0)
-    return [(float(f.altitude), int(f.tier)) for f in descent.frames]
+#: The per-sample render function used unless told otherwise: ``module:attribute``
+#: naming a class ``(recipe) -> obj`` with ``obj.render(task) -> SampleData``.
+DEFAULT_RENDERER = "landsafe.datasets.renderer:MitsubaRenderer"
 
 
 # -- observation -> sample --------------------------------------------------------
@@ -262,8 +124,6 @@ class MitsubaRenderer:
     """
 
     def __init__(self, recipe: Recipe):
-        from landsafe.render._mitsuba import mitsuba
-
         mitsuba()
         threads = os.environ.get("LANDSAFE_RENDER_THREADS")
         if threads:
@@ -271,8 +131,8 @@ class MitsubaRenderer:
 
             dr.set_thread_count(int(threads))
         self.recipe = recipe
-        self.rig = _rig(recipe)
-        self.lander = _lander(recipe)
+        self.rig = sensor_rig(recipe)
+        self.lander = lander_spec(recipe)
         self._terrain_key = None
         self._terrain = None
         self._descent_key = None
@@ -280,40 +140,30 @@ class MitsubaRenderer:
         self._catalogue_done: set[int] = set()
 
     def terrain(self, task: SampleTask):
-        from landsafe.terrain import Terrain, TerrainSpec
-
         if self._terrain_key != task.terrain:
             spec = TerrainSpec.from_mapping(draw_terrain_spec(self.recipe, task))
-            self._terrain = Terrain(spec, seed=task.seeds()["terrain"]["seed"])
+            self._terrain = Terrain(spec, seed=task.stream("terrain").seed)
             self._terrain_key = task.terrain
         return self._terrain
 
     def descent(self, task: SampleTask, terrain):
-        from landsafe.render.descent import Descent
-
         key = (task.terrain, task.descent)
         if self._descent_key != key:
             target = draw_target(self.recipe, task)
             ground_z = float(np.asarray(terrain.height(np.array(target[0]),
                                                        np.array(target[1]))))
-            seq = np.random.SeedSequence(task.root_seed,
-                                         spawn_key=tuple(task.seeds()["trajectory"]["spawn_key"]))
             self._descent = Descent(descent_params(self.recipe), target=target,
-                                    ground_z=ground_z, rig=self.rig, seed=seq)
+                                    ground_z=ground_z, rig=self.rig,
+                                    seed=task.stream("trajectory").sequence)
             self._descent_key = key
         return self._descent
 
     def render(self, task: SampleTask) -> SampleData:
-        from landsafe.render import Sun, frame_grid, render_frame
-        from landsafe.terrain import ground_truth
-
         terrain = self.terrain(task)
         descent = self.descent(task, terrain)
         frame = descent.frames[task.frame]
         sun = Sun(*draw_sun(self.recipe, task))
-        seq = np.random.SeedSequence(task.root_seed,
-                                     spawn_key=tuple(task.seeds()["frame"]["spawn_key"]))
-        obs = render_frame(terrain, frame, self.rig, sun, seed=seq)
+        obs = render_frame(terrain, frame, self.rig, sun, seed=task.stream("frame").sequence)
         grid = frame_grid(obs.meta, cells=self.recipe.grid.cells)
         labels = ground_truth(terrain, grid, self.lander)
         # The catalogue (10^5 rocks: megabytes of JSON) goes with the first sample of a
@@ -337,6 +187,4 @@ class MitsubaRenderer:
 def _plain_dict(obj) -> dict:
     if hasattr(obj, "to_dict"):
         return obj.to_dict()
-    from landsafe.terrain.config import to_mapping
-
     return to_mapping(obj)

@@ -33,10 +33,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Stream", "terrain_stream", "descent_stream", "frame_stream", "SENSORS"]
+from landsafe.render.noise import STREAMS
 
-#: Sensor noise streams of a frame, in spawn-key order.
-SENSORS = ("radar", "camera", "lidar", "camera_sampler")
+__all__ = ["Stream", "terrain_stream", "descent_stream", "frame_stream", "NOISE_STREAMS"]
+
+#: Child streams of a frame stream, in spawn-key order: the three sensors' noise
+#: and Mitsuba's sampler seed. They are the streams ``render_frame`` spawns
+#: (landsafe.render.noise.STREAMS), so the recorded seeds are the used ones.
+#: Not the sensor names (those are landsafe.terrain.tables.SENSORS).
+NOISE_STREAMS: tuple[str, ...] = STREAMS
 
 
 @dataclass(frozen=True)
@@ -78,5 +83,5 @@ def descent_stream(root_seed: int, k: int, d: int) -> Stream:
 
 
 def frame_stream(root_seed: int, k: int, d: int, f: int) -> Stream:
-    """Stream of frame ``f`` (children: one per sensor in :data:`SENSORS`)."""
+    """Stream of frame ``f`` (children: one per name in :data:`NOISE_STREAMS`)."""
     return descent_stream(root_seed, k, d).child(3 + int(f))

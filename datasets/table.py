@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.datasets.io import atomic_write_bytes
 from landsafe.datasets.layers import LABEL_KEYS
 from landsafe.datasets.reader import Dataset, open_dataset
 from landsafe.terrain.config import LandsafeError
+from landsafe.terrain.fileio import atomic_write_bytes
 
 __all__ = ["cell_table", "write_cell_table"]
 

@@ -6,6 +6,9 @@ A sample folder holds one multi-channel EXR per layer group (``camera.exr``,
 ``sha256sum -c SHA256SUMS`` verifies a sample by hand). The folder is written
 under ``<root>/.partial/`` and renamed into place only when complete, so a
 sample folder either exists whole or not at all.
+
+The dataset's index, ``manifest.jsonl``, holds one :func:`manifest_line` per
+committed sample.
 """
 
 from __future__ import annotations
@@ -21,11 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.datasets.exr import write_exr
-from landsafe.datasets.io import atomic_write_bytes, json_safe
 from landsafe.datasets.layers import image_channels
+from landsafe.datasets.plan import SampleTask
+from landsafe.terrain.config import LandsafeError
+from landsafe.terrain.exr import write_exr
+from landsafe.terrain.fileio import atomic_write_bytes, json_safe
 
 __all__ = [
+    "BuildError",
     "SampleData",
     "encode_sample",
     "commit_sample",
@@ -35,6 +41,8 @@ __all__ = [
     "sha256_file",
     "parse_sha256sums",
     "verify_sample_dir",
+    "manifest_line",
+    "MANIFEST",
     "PARTIAL",
     "SUMS",
 ]
@@ -43,6 +51,12 @@ __all__ = [
 PARTIAL = ".partial"
 #: Per-sample checksum file, ``sha256sum`` format.
 SUMS = "SHA256SUMS"
+#: The dataset index under the root: one :func:`manifest_line` (JSON) per sample.
+MANIFEST = "manifest.jsonl"
+
+
+class BuildError(LandsafeError):
+    """The build cannot proceed (every sample failed, another build holds the folder...)."""
 
 
 @dataclass
@@ -115,6 +129,24 @@ def encode_sample(data: SampleData) -> dict[str, bytes]:
     files["meta.json"] = dumps_json(data.meta).encode("utf-8")
     files[SUMS] = _sums_text(files).encode("utf-8")
     return files
+
+
+def manifest_line(task: SampleTask, meta: dict, digest: str) -> dict:
+    """The manifest record of a committed sample."""
+    return {
+        "sample": task.sample_id,
+        "split": task.split,
+        "terrain": task.terrain_id,
+        "terrain_seed": task.stream("terrain").seed,
+        "descent": task.descent,
+        "frame": task.frame,
+        "tier": int(meta.get("tier", task.tier)),
+        "altitude_m": meta.get("altitude_m", task.altitude_m),
+        "path": task.path,
+        "sha256": digest,
+        **({"renderer": meta["renderer"]} if "renderer" in meta else {}),
+        **{k: v for k, v in sorted(meta.get("summary", {}).items())},
+    }
 
 
 def _write_fsync(path: Path, data: bytes) -> None:

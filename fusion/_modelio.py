@@ -6,37 +6,25 @@ is written to a temporary name in its folder and renamed over the target (so a
 reader never sees half a model), and reading one turns every way it can be
 wrong (missing, unreadable, not JSON, not an object, another schema or schema
 version) into a :class:`~landsafe.terrain.config.ConfigError` naming the file.
-Onboard code must not import ``landsafe.datasets``, hence no shared writer.
+Writes go through the project's one atomic writer, :mod:`landsafe.terrain.fileio`.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.fileio import atomic_write_text
 
 __all__ = ["check_schema", "read_model", "write_model"]
 
 
 def write_model(path, data: Mapping) -> Path:
-    """Write ``data`` as indented JSON to ``path`` atomically (temp file + ``os.replace``)."""
+    """Write ``data`` as indented JSON to ``path`` atomically (temp file, fsync, rename)."""
     path = Path(path)
-    text = json.dumps(data, indent=1)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it 0600: ordinary permissions
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, json.dumps(data, indent=1))
     return path
 
 

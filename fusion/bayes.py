@@ -39,10 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
+from landsafe.fusion._modelio import check_schema, read_model, write_model
+from landsafe.fusion.certainty import apply_observed, context_tier, resolve_context
+from landsafe.fusion.names import FEATURES_BY_TIER, check_tier
 from landsafe.terrain.config import ConfigError, LandsafeError
-
-from ._modelio import check_schema, read_model, write_model
-from .certainty import apply_observed, context_tier, resolve_context
 
 __all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
            "TIER_FEATURES"]
@@ -54,19 +54,8 @@ SCHEMA_VERSION = 1
 BOOLEAN_FEATURES = ("craters", "rocks")
 
 
-def _tier_features() -> dict:
-    try:
-        from .features import FEATURES_BY_TIER
-
-        return {int(k): tuple(v) for k, v in FEATURES_BY_TIER.items()}
-    except ImportError:  # features module not there yet: the contract's table (Table 3)
-        return {1: ("height", "radar_slope"),
-                2: ("height", "radar_slope", "craters", "camera_roughness"),
-                3: ("height", "radar_slope", "rocks", "camera_roughness", "lidar_roughness",
-                    "lidar_slope")}
-
-
-TIER_FEATURES = _tier_features()
+#: Table 3 (the tier's features), from the one copy in :mod:`landsafe.fusion.names`.
+TIER_FEATURES = FEATURES_BY_TIER
 
 
 def _as_matrix(X, names) -> tuple[np.ndarray, tuple]:
@@ -124,8 +113,7 @@ class BayesEngine:
 
     def __init__(self, tier: int = 3, *, features=None, var_smoothing: float = 1e-9,
                  alpha: float = 1.0, all_missing: str = "nan"):
-        if int(tier) not in (1, 2, 3):
-            raise ConfigError(f"tier: {tier!r} is not allowed; expected 1, 2 or 3")
+        check_tier(tier, "BayesEngine tier")
         if all_missing not in ("nan", "prior"):
             raise ConfigError(f"all_missing: {all_missing!r} is not allowed; expected 'nan' "
                               "or 'prior'")

@@ -14,25 +14,16 @@ import os
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from landsafe.terrain.benchutil import median_time
+from landsafe.terrain.lander import LanderSpec
+from landsafe.terrain.timing import median_time
 
 __all__ = ["BENCHMARKS"]
 
 SIDE = 1000
 SEED = 20260613
-LANDER = {"footprint_diameter_m": 3.0, "max_slope_deg": 15.0, "max_rock_height_m": 0.5}
-
-
-def _single_core():
-    try:
-        from threadpoolctl import threadpool_limits
-
-        return threadpool_limits(1)
-    except ImportError:  # pragma: no cover
-        import contextlib
-
-        return contextlib.nullcontext()
+LANDER = LanderSpec().to_dict()
 
 
 def _features(rng, shape):
@@ -65,10 +56,10 @@ def _labels(f):
 
 def bench_engines() -> dict:
     """All engines and decision fusion on a 1000 x 1000 tier-3 grid."""
-    from .bayes import BayesEngine
-    from .decision import LearnedFusion, decision_fusion
-    from .evidential import EvidentialEngine
-    from .fuzzy import FuzzyEngine
+    from landsafe.fusion.bayes import BayesEngine
+    from landsafe.fusion.decision import LearnedFusion, decision_fusion
+    from landsafe.fusion.evidential import EvidentialEngine
+    from landsafe.fusion.fuzzy import FuzzyEngine
 
     rng = np.random.default_rng(SEED)
     shape = (SIDE, SIDE)
@@ -78,7 +69,7 @@ def bench_engines() -> dict:
     bayes = BayesEngine(3).fit(train, _labels(train))
     fuzzy, evid = FuzzyEngine(), EvidentialEngine()
     out: dict = {"cells": SIDE * SIDE}
-    with _single_core():
+    with threadpool_limits(1):
         scores = {"fuzzy": fuzzy.assess(feat, ctx), "bayes": bayes.assess(feat, ctx),
                   "evidential": evid.assess(feat, ctx)}
         sub = {k: v[:200].ravel() for k, v in scores.items()}
@@ -118,8 +109,8 @@ def bench_fuzzy_vs_oracles(n_oracle: int = 150) -> dict:
     so the engine is timed both in its default mode (weighted centres) and in
     centroid mode (the same method); simpful is the weighted-centres equivalent.
     """
-    from . import testing as oracles
-    from .fuzzy import FuzzyEngine
+    from landsafe.fusion import testing as oracles
+    from landsafe.fusion.fuzzy import FuzzyEngine
 
     rng = np.random.default_rng(SEED + 1)
     shape = (SIDE, SIDE)
@@ -130,7 +121,7 @@ def bench_fuzzy_vs_oracles(n_oracle: int = 150) -> dict:
     feat_s = {k: v[:100, :100] for k, v in feat.items()}
     ctx_s = dict(ctx, lidar_intensity=ctx["lidar_intensity"][:100, :100],
                  lidar_incidence=ctx["lidar_incidence"][:100, :100])
-    with _single_core():
+    with threadpool_limits(1):
         t_eng = median_time(lambda: eng.assess(feat, ctx), repeat=5)["median_s"] / feat[
             "height"].size
         t_cen = median_time(lambda: cen.assess(feat_s, ctx_s), repeat=3)["median_s"] / (
@@ -183,11 +174,11 @@ def bench_dempster_vs_pyds(n_oracle: int = 400) -> dict:
     """``dempster_combine`` of three sensors on 10^6 cells vs pyds per cell."""
     from pyds import MassFunction
 
-    from .evidential import dempster_combine
+    from landsafe.fusion.evidential import dempster_combine
 
     rng = np.random.default_rng(SEED + 2)
     masses = [rng.dirichlet([1.0, 1.0, 1.0], size=(SIDE, SIDE)) for _ in range(3)]
-    with _single_core():
+    with threadpool_limits(1):
         t_np = median_time(lambda: dempster_combine(*masses), repeat=5)["median_s"]
         t_fast = median_time(lambda: dempster_combine(*masses, validate=False),
                              repeat=5)["median_s"]

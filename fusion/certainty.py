@@ -14,7 +14,7 @@ range (r, c, l)        ``range[<sensor>]`` (layer or scalar),                   
                        ``meta["altitude"]``; normalised as
                        (r - range_min) / (range_max - range_min) with
                        ``meta["sensors"][<sensor>]``
-sun_angle (c) rad      ``meta["sun"]["elevation_deg"]``                         45 deg
+sun_angle (c) rad      ``meta["sun"]["direction"]`` (else ``elevation_deg``)    ConfigError
 angular_motion (c)     norm of ``meta["angular_rate"]`` (rad/s)                 0 rad/s
 =====================  =====================================================  =============
 
@@ -36,13 +36,13 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from landsafe.fusion.names import SENSORS, TIER_SENSORS, check_tier
+from landsafe.terrain.config import ConfigError
+
 __all__ = ["SENSORS", "active_sensors", "apply_observed", "certainty_inputs", "context_layer",
            "context_meta", "context_tier", "resolve_context"]
 
-SENSORS = ("radar", "camera", "lidar")
-_TIER_SENSORS = {1: ("radar",), 2: ("radar", "camera"), 3: ("radar", "camera", "lidar")}
 
-DEFAULT_SUN_ELEVATION_RAD = math.radians(45.0)
 DEFAULT_RANGE_NORM = 0.5
 
 
@@ -90,16 +90,12 @@ def context_tier(context: Mapping | None, features: Mapping | None = None) -> in
         tier = 3 if "rocks" in features else 2 if "craters" in features else 1
     if tier is None:
         tier = 3
-    from landsafe.terrain.config import ConfigError
-
-    if int(tier) not in (1, 2, 3):
-        raise ConfigError(f"context.tier: {tier!r} is not allowed; expected 1, 2 or 3")
-    return int(tier)
+    return check_tier(tier, "context.tier")
 
 
 def active_sensors(context: Mapping | None, tier: int) -> tuple:
     """Sensors of the tier that the frame meta lists as active (all if not listed)."""
-    sensors = _TIER_SENSORS[tier]
+    sensors = TIER_SENSORS[tier]
     active = context_meta(context).get("active")
     if active is None:
         return sensors
@@ -149,15 +145,30 @@ def _relative_intensity(layer):
     return _fill(inten / float(np.median(valid)), 1.0)
 
 
+def sun_elevation(meta: Mapping) -> float:
+    """Sun elevation above the horizon, radians, from the frame meta (no default sun).
+
+    ``meta["sun"]["direction"]`` (a terrain-frame unit vector) is the form inside
+    the code; ``elevation_deg`` (the form at the edges) is read if there is no vector.
+    """
+    sun = meta.get("sun")
+    if isinstance(sun, Mapping) and sun.get("direction") is not None:
+        d = np.asarray(sun["direction"], dtype=float)
+        if d.shape == (3,) and np.isfinite(d).all() and np.linalg.norm(d) > 0:
+            return float(np.arcsin(np.clip(d[2] / np.linalg.norm(d), -1.0, 1.0)))
+    elif isinstance(sun, Mapping) and sun.get("elevation_deg") is not None:
+        return math.radians(float(sun["elevation_deg"]))
+    raise ConfigError(f"frame meta sun = {sun!r}: the camera's certainty (Table 8) needs the "
+                      "sun's 'direction' (or 'elevation_deg'); a frame has no default sun")
+
+
 def certainty_inputs(sensor: str, context: Mapping | None) -> dict:
     """Inputs of Table 7 (radar, lidar) or Table 8 (camera), scalars or layers."""
     meta = context_meta(context)
     if sensor == "camera":
-        sun = meta.get("sun") or {}
-        elev = sun.get("elevation_deg") if isinstance(sun, Mapping) else None
         rate = meta.get("angular_rate")
         return {
-            "sun_angle": DEFAULT_SUN_ELEVATION_RAD if elev is None else math.radians(elev),
+            "sun_angle": sun_elevation(meta),
             "angular_motion": 0.0 if rate is None else float(np.linalg.norm(rate)),
             "range": _range_norm(context, sensor),
         }

@@ -14,9 +14,9 @@ the far wall faces the sun and is brighter than the plains.  The detector
    convex hull of the pair, whose sun-side and anti-sun-side edges are the
    crater rim.
 
-Image conventions: ``image[row, col]``; ``sun_azimuth`` is the direction
-toward the sun in the image, degrees from the +column axis toward image up
-(−row), as :func:`landsafe.render.geometry.sun_azimuth_in_image` returns it.
+Image conventions: ``image[row, col]``; ``sun_azimuth_rad`` is the direction
+toward the sun in the image, radians from the +column axis toward image up
+(−row), as :func:`landsafe.fusion.camera_features.sun_in_image` returns it.
 Ellipse centres are in pixel coordinates whose pixel ``(r, c)`` spans
 ``[r, r+1) × [c, c+1)`` (so the centre of pixel (0, 0) is (0.5, 0.5));
 ``theta`` is the angle of the ``a`` axis from the +column axis toward +row.
@@ -73,18 +73,19 @@ class Crater:
         return asdict(self)
 
 
-def sun_vector_image(sun_azimuth_deg: float) -> np.ndarray:
+def sun_vector_image(sun_azimuth_rad: float) -> np.ndarray:
     """Unit vector toward the sun in ``(row, col)`` image axes."""
-    az = np.radians(float(sun_azimuth_deg))
+    az = float(sun_azimuth_rad)
     return np.array([-np.sin(az), np.cos(az)])
 
 
-def _check_inputs(image, sun_elevation, gsd) -> np.ndarray:
+def _check_inputs(image, sun_elevation_rad, gsd) -> np.ndarray:
     img = np.asarray(image, dtype=np.float32)
     if img.ndim != 2:
         raise ConfigError(f"camera image: shape {img.shape!r}, expected (rows, cols)")
-    if not (0.0 < float(sun_elevation) < 90.0):
-        raise ConfigError(f"sun_elevation = {sun_elevation!r}: expected degrees in (0, 90)")
+    if not (0.0 < float(sun_elevation_rad) < 0.5 * np.pi):
+        raise ConfigError(f"sun_elevation_rad = {sun_elevation_rad!r}: expected radians in "
+                          "(0, pi/2)")
     if not (float(gsd) > 0.0 and np.isfinite(gsd)):
         raise ConfigError(f"gsd = {gsd!r}: expected metres per pixel > 0")
     return img
@@ -286,8 +287,8 @@ def _hull_outline(rows: np.ndarray, cols: np.ndarray, step: float = 0.5) -> np.n
 
 def detect_craters(
     image,
-    sun_azimuth: float,
-    sun_elevation: float,
+    sun_azimuth_rad: float,
+    sun_elevation_rad: float,
     gsd: float,
     *,
     shadow_ratio: float = 0.5,
@@ -304,11 +305,11 @@ def detect_craters(
     ----------
     image : ndarray (rows, cols)
         Linear camera intensity (any scale); NaN pixels are ignored.
-    sun_azimuth : float
-        Direction toward the sun in the image, degrees from +column toward
+    sun_azimuth_rad : float
+        Direction toward the sun in the image, radians from +column toward
         image up (−row).
-    sun_elevation : float
-        Sun elevation above the horizon, degrees, in (0, 90).
+    sun_elevation_rad : float
+        Sun elevation above the horizon, radians, in (0, pi/2).
     gsd : float
         Ground sample distance, metres per pixel (for ``diameter_m``).
     shadow_ratio, highlight_ratio : float
@@ -333,14 +334,14 @@ def detect_craters(
     -------
     list of Crater, largest first.
     """
-    img = _check_inputs(image, sun_elevation, gsd)
+    img = _check_inputs(image, sun_elevation_rad, gsd)
     if not np.isfinite(img).any():
         return []
     h, w = img.shape
     max_d = float(max_diameter_px) if max_diameter_px else 0.5 * min(h, w)
     block = int(background_block or max(32, min(4 * max_d, min(h, w) // 2)))
     ratio = background_ratio(img, block=block)
-    u_dir = -sun_vector_image(sun_azimuth)  # anti-sun, (row, col)
+    u_dir = -sun_vector_image(sun_azimuth_rad)  # anti-sun, (row, col)
     min_area = max(2, int(0.02 * min_diameter_px**2))
     finite = np.isfinite(ratio)
     shadows = _regions(finite & (ratio < shadow_ratio), u_dir, min_area)

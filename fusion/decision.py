@@ -15,13 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from landsafe.fusion._modelio import check_schema, read_model, write_model
+from landsafe.fusion.names import ENGINES
 from landsafe.terrain.config import ConfigError, LandsafeError
-
-from ._modelio import check_schema, read_model, write_model
 
 __all__ = ["DEFAULT_WEIGHTS", "ENGINES", "LearnedFusion", "decision_fusion"]
 
-ENGINES = ("fuzzy", "bayes", "evidential")
 #: Eq. 18 with w_f = w_p = w_e = 1/3 (the paper's equal setting).
 DEFAULT_WEIGHTS = {"fuzzy": 1.0 / 3.0, "bayes": 1.0 / 3.0, "evidential": 1.0 / 3.0}
 

@@ -19,11 +19,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from landsafe.fusion.certainty import active_sensors, apply_observed, context_tier, resolve_context
+from landsafe.fusion.fuzzy import FuzzyEngine, _sensor_features
+from landsafe.fusion.membership import DATA_DIR
+from landsafe.fusion.names import SENSORS
 from landsafe.terrain.config import ConfigError, LandsafeError
-
-from .certainty import active_sensors, apply_observed, context_tier, resolve_context
-from .fuzzy import FuzzyEngine, _sensor_features
-from .membership import DATA_DIR
 
 __all__ = ["EvidentialEngine", "dempster_combine", "discount", "VACUOUS"]
 
@@ -202,8 +202,7 @@ class EvidentialEngine:
         self.use_certainty = bool(use_certainty)
         self.mapping = _load_mapping(mapping)
         self.fuzzy = fuzzy if fuzzy is not None else FuzzyEngine()
-        self.reliability = {s: float(self.mapping[s]["reliability"]) for s in
-                            ("radar", "camera", "lidar")}
+        self.reliability = {s: float(self.mapping[s]["reliability"]) for s in SENSORS}
         for s, r in (reliability or {}).items():
             if s not in self.reliability or not 0.0 <= float(r) <= 1.0:
                 raise ConfigError(f"reliability.{s}: {r!r} is not allowed; expected a sensor "

@@ -14,27 +14,21 @@
 
 from __future__ import annotations
 
-import contextlib
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
-from landsafe.terrain.benchutil import median_time
+from landsafe.fusion.camera_features import sun_azimuth_in_image
+from landsafe.terrain.frames import nadir_pose, pixel_directions, rays_world, sun_direction
+from landsafe.terrain.grid import frame_grid
+from landsafe.terrain.tables import SENSORS
+from landsafe.terrain.timing import median_time
 
 __all__ = ["BENCHMARKS", "synthetic_tier3_frame"]
 
 
-def _one_core():
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover
-        return contextlib.nullcontext()
-    return threadpool_limits(1)
-
-
 def _plane_hits(pose, shape, fov_deg, plane):
-    from landsafe.render.geometry import pixel_directions, rays_world
-
     o, d = rays_world(pose, pixel_directions(tuple(shape), fov_deg))
     a, b, c = plane
     t = (a * o[0] + b * o[1] + c - o[2]) / (d[..., 2] - a * d[..., 0] - b * d[..., 1])
@@ -62,16 +56,14 @@ def _shade_heights(z, gsd, sun_row_col, el):
 def synthetic_tier3_frame(*, camera_px: int = 1024, altitude: float = 200.0, n_rocks: int = 60,
                           seed: int = 0):
     """A tier-3 frame made with numpy: (observation dict, meta, grid)."""
-    from landsafe.render import frame_grid
-    from landsafe.render.geometry import Sun, nadir_pose, sun_azimuth_in_image
-
     rng = np.random.default_rng(seed)
     pose = nadir_pose([0.0, 0.0, altitude], yaw=0.2, tilt=(0.01, -0.01))
     plane = (np.tan(np.radians(4.0)), 0.0, 0.0)
     sensors = {"radar": {"fov_deg": 24.0, "shape": [10, 10]},
                "camera": {"fov_deg": 10.0, "shape": [camera_px, camera_px]},
                "lidar": {"fov_deg": 66.0, "shape": [100, 100]}}
-    sun = Sun(30.0, 135.0)
+    sun_el, sun_az = np.radians(30.0), np.radians(135.0)
+    sun = sun_direction(sun_el, sun_az)
     rr, _ = _plane_hits(pose, (10, 10), 24.0, plane)
     lr, _ = _plane_hits(pose, (100, 100), 66.0, plane)
     gsd = altitude * 2 * np.tan(np.radians(5.0)) / camera_px
@@ -85,14 +77,15 @@ def synthetic_tier3_frame(*, camera_px: int = 1024, altitude: float = 200.0, n_r
                                                                  int(c0 + rad + 2)))
         d2 = (yy[sl] - r0) ** 2 + (xx[sl] - c0) ** 2
         z[sl] = np.maximum(z[sl], np.sqrt(np.clip(rad**2 - d2, 0, None)) * gsd)
-    az = np.radians(sun_azimuth_in_image(sun.direction, pose))
-    img = _shade_heights(z, gsd, (-np.sin(az), np.cos(az)), np.radians(30.0))
+    az = sun_azimuth_in_image(sun, pose)
+    img = _shade_heights(z, gsd, (-np.sin(az), np.cos(az)), sun_el)
     img = (20.0 * img * (1 + 0.05 * rng.standard_normal(img.shape))).astype(np.float32)
     obs = {"radar_range": rr.astype(np.float32), "lidar_range": lr.astype(np.float32),
            "lidar_intensity": np.ones((100, 100), np.float32), "camera": img}
-    meta = {"index": 0, "time": 0.0, "tier": 3, "active": ["radar", "camera", "lidar"],
+    meta = {"index": 0, "time": 0.0, "tier": 3, "active": list(SENSORS),
             "altitude": altitude, "nav_pose": pose.tolist(), "angular_rate": [0.0, 0.0, 0.0],
-            "sun": sun.to_dict(), "sensors": sensors}
+            "sun": {"direction": sun.tolist(), "elevation_deg": 30.0, "azimuth_deg": 135.0},
+            "sensors": sensors}
     return obs, meta, frame_grid(meta, 64)
 
 
@@ -100,7 +93,7 @@ def bench_tier3_extraction() -> dict:
     from landsafe.fusion.features import extract_features
 
     obs, meta, grid = synthetic_tier3_frame()
-    with _one_core():
+    with threadpool_limits(1):
         t = median_time(lambda: extract_features(obs, meta, grid), repeat=5)
         fs = extract_features(obs, meta, grid)
     return {"median_s": t["median_s"], "min_s": t["min_s"], "target_s": 0.150,
@@ -121,7 +114,7 @@ def bench_lmeds() -> dict:
     from landsafe.fusion.lmeds import lmeds_plane_fit
 
     z = _lmeds_input()
-    with _one_core():
+    with threadpool_limits(1):
         t = median_time(lambda: lmeds_plane_fit(z, 0.5, 9, n_subsets=30), repeat=7)
     return {"median_s": t["median_s"], "min_s": t["min_s"], "target_s": 0.100,
             "meets_target": t["median_s"] <= 0.100, "n_subsets": 30}
@@ -141,7 +134,7 @@ def bench_lmeds_vs_ransac(n_sample: int = 40) -> dict:
     design = np.c_[xx.ravel(), yy.ravel()]
     rng = np.random.default_rng(1)
     centres = rng.integers(h, 100 - h, size=(n_sample, 2))
-    with _one_core():
+    with threadpool_limits(1):
         vec = median_time(lambda: lmeds_plane_fit(z, 0.5, w, n_subsets=30), repeat=5)
         t0 = time.perf_counter()
         with warnings.catch_warnings():
@@ -173,9 +166,10 @@ def bench_craters_1024() -> dict:
         z[inside] += 0.24 * d * rr[inside] ** 2 - 0.2 * d
     img = _shade_heights(z, gsd, (-np.sin(np.radians(40)), np.cos(np.radians(40))),
                          np.radians(30.0)).astype(np.float32)
-    with _one_core():
-        t = median_time(lambda: detect_craters(img, 40.0, 30.0, gsd), repeat=3)
-        found = detect_craters(img, 40.0, 30.0, gsd)
+    with threadpool_limits(1):
+        sun_az, sun_el = np.radians(40.0), np.radians(30.0)
+        t = median_time(lambda: detect_craters(img, sun_az, sun_el, gsd), repeat=3)
+        found = detect_craters(img, sun_az, sun_el, gsd)
     hits = sum(any(np.hypot(c.row - r0, c.col - c0) < 0.25 * d for c in found)
                for r0, c0, d in planted)
     return {"median_s": t["median_s"], "n_detected": len(found), "n_planted": 25,

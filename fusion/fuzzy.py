@@ -21,18 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.terrain.config import ConfigError
-
-from ._modelio import check_schema, read_model, write_model
-from .certainty import (
+from landsafe.fusion._modelio import check_schema, read_model, write_model
+from landsafe.fusion.certainty import (
     active_sensors,
     apply_observed,
     certainty_inputs,
     context_tier,
     resolve_context,
 )
-from .membership import load_membership, resolve_partition
-from .rules import NORMS, load_rule_tables
+from landsafe.fusion.membership import load_membership, resolve_partition
+from landsafe.fusion.rules import NORMS, load_rule_tables
+from landsafe.terrain.config import ConfigError
 
 __all__ = ["FuzzyEngine", "SAFETY_TABLES", "CERTAINTY_TABLES", "SENSOR_FEATURES"]
 

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.lander import LanderSpec
 
 __all__ = [
     "DATA_DIR",
-    "DEFAULT_LANDER",
     "Partition",
     "lander_limits",
     "load_membership",
@@ -30,42 +30,23 @@ __all__ = [
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 
-#: Used for any LanderSpec field the context does not give (DESIGN.md limits: MER/MSL
-#: 15 deg slopes, 0.5 m rocks). ``max_roughness_m`` defaults to half the rock limit.
-DEFAULT_LANDER = {
-    "footprint_diameter_m": 4.0,
-    "max_slope_deg": 15.0,
-    "max_rock_height_m": 0.5,
-    "max_roughness_m": None,
-}
-
-
 def lander_limits(lander=None) -> dict:
-    """Lander limits in SI units from a LanderSpec-like object, a mapping or None.
+    """Lander limits in SI units from a LanderSpec, its (partial) dict or None (defaults).
 
     Returns ``{"footprint_diameter_m", "max_slope_rad", "max_rock_height_m",
-    "max_roughness_m"}``; missing fields take :data:`DEFAULT_LANDER`.
+    "max_roughness_m"}``; missing fields take :class:`~landsafe.terrain.LanderSpec`'s
+    defaults, the project's one set.
     """
-    vals = dict(DEFAULT_LANDER)
-    if lander is not None:
-        for key in DEFAULT_LANDER:
-            if isinstance(lander, Mapping):
-                v = lander.get(key)
-            else:
-                v = getattr(lander, key, None)
-            if v is not None:
-                vals[key] = float(v)
+    spec = LanderSpec.coerce(lander)
     for key in ("footprint_diameter_m", "max_slope_deg", "max_rock_height_m"):
-        if not (vals[key] > 0 and math.isfinite(vals[key])):
-            raise ConfigError(f"lander.{key}: {vals[key]!r} is not allowed; expected a number > 0")
-    rough = vals["max_roughness_m"]
-    if rough is None:
-        rough = 0.5 * vals["max_rock_height_m"]
+        if not getattr(spec, key) > 0:
+            raise ConfigError(f"lander.{key}: {getattr(spec, key)!r} is not allowed; "
+                              "expected a number > 0")
     return {
-        "footprint_diameter_m": vals["footprint_diameter_m"],
-        "max_slope_rad": math.radians(vals["max_slope_deg"]),
-        "max_rock_height_m": vals["max_rock_height_m"],
-        "max_roughness_m": float(rough),
+        "footprint_diameter_m": float(spec.footprint_diameter_m),
+        "max_slope_rad": math.radians(spec.max_slope_deg),
+        "max_rock_height_m": float(spec.max_rock_height_m),
+        "max_roughness_m": float(spec.max_roughness_m),
     }
 
 

@@ -38,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from landsafe.render.geometry import focal_length_px, pixel_directions, project_points, rays_world
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.frames import focal_length_px, pixel_directions, project_points, rays_world
 
 __all__ = [
     "SensorGeometry",

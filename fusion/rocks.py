@@ -78,8 +78,8 @@ def _shadow_level(ratio: np.ndarray, threshold: float) -> float:
 
 def detect_rocks(
     image,
-    sun_azimuth: float,
-    sun_elevation: float,
+    sun_azimuth_rad: float,
+    sun_elevation_rad: float,
     gsd: float,
     *,
     shadow_ratio: float = 0.55,
@@ -96,11 +96,11 @@ def detect_rocks(
     ----------
     image : ndarray (rows, cols)
         Linear camera intensity; NaN pixels are ignored.
-    sun_azimuth : float
-        Direction toward the sun in the image, degrees from +column toward
+    sun_azimuth_rad : float
+        Direction toward the sun in the image, radians from +column toward
         image up (−row).
-    sun_elevation : float
-        Sun elevation, degrees in (0, 90).
+    sun_elevation_rad : float
+        Sun elevation, radians in (0, pi/2).
     gsd : float
         Ground sample distance, metres per pixel.
     shadow_ratio : float
@@ -126,7 +126,7 @@ def detect_rocks(
     -------
     list of Rock, tallest first.
     """
-    img = _check_inputs(image, sun_elevation, gsd)
+    img = _check_inputs(image, sun_elevation_rad, gsd)
     if rock_model not in ("flat", "dome"):
         raise ConfigError(f"rock_model = {rock_model!r}: expected one of 'flat', 'dome'")
     if not np.isfinite(img).any():
@@ -135,7 +135,7 @@ def detect_rocks(
     max_w = float(max_width_px) if max_width_px else 0.25 * min(h, w)
     ratio = background_ratio(img, block=background_block)
     finite = np.isfinite(ratio)
-    sun = sun_vector_image(sun_azimuth)
+    sun = sun_vector_image(sun_azimuth_rad)
     u_dir = -sun  # along the shadow
     v_dir = np.array([-u_dir[1], u_dir[0]])
     shadows = _regions(finite & (ratio < shadow_ratio), u_dir, max(1, int(min_shadow_px)))
@@ -158,8 +158,8 @@ def detect_rocks(
     np.subtract(np.float32(1.0), dark, out=dark)
     dark /= max(1e-3, 1.0 - level)
     np.clip(dark, 0.0, 1.0, out=dark)
-    tan_el = np.tan(np.radians(float(sun_elevation)))
-    model = 1.0 if rock_model == "flat" else 0.5 * (1.0 + np.cos(np.radians(sun_elevation)))
+    tan_el = np.tan(float(sun_elevation_rad))
+    model = 1.0 if rock_model == "flat" else 0.5 * (1.0 + np.cos(float(sun_elevation_rad)))
     step = 0.25
     # Lines parallel to the sun direction, 0.5 px apart, across each region (pixel
     # centres at +0.5), from 1.5 px before its sun-side edge to 1.5 px past its tip;

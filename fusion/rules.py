@@ -17,9 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from landsafe.fusion.membership import DATA_DIR
 from landsafe.terrain.config import ConfigError
-
-from .membership import DATA_DIR
 
 __all__ = ["NORMS", "Rule", "RuleTable", "load_rule_tables", "centroid_piecewise"]
 
@@ -248,7 +247,7 @@ def load_rule_tables(source=None, *, variant: str = "reinterpreted",
         with open(Path(source), "rb") as fh:
             data = tomllib.load(fh)
     if membership is None:
-        from .membership import load_membership
+        from landsafe.fusion.membership import load_membership
 
         membership = load_membership()
     tables = {}

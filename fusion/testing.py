@@ -18,12 +18,12 @@ import tomllib
 
 import numpy as np
 
-from .membership import DATA_DIR
+from landsafe.fusion.membership import DATA_DIR
+from landsafe.terrain.lander import LanderSpec
 
 __all__ = ["load_tables", "trapezoids", "simpful_system", "skfuzzy_system",
            "simpful_eval", "skfuzzy_eval"]
 
-_LANDER_DEFAULT = {"max_slope_deg": 15.0, "max_rock_height_m": 0.5}
 LO, HI = -1.0e3, 1.0e3
 
 
@@ -50,7 +50,7 @@ def trapezoids(mem: dict, var: str, lander: dict | None = None, points=None) -> 
     spec = mem[var]
     if spec.get("boolean"):
         return {"ABSENT": (LO, LO, 0.0, 1.0), "PRESENT": (0.0, 1.0, HI, HI)}
-    lander = dict(_LANDER_DEFAULT, **(lander or {}))
+    lander = LanderSpec.coerce(lander).to_dict()
     scale = spec.get("scale", "1")
     if points is None:
         factor = {"1": 1.0, "max_slope_rad": math.radians(lander["max_slope_deg"]),

@@ -13,13 +13,13 @@ from landsafe.render.descent import (
     Descent,
     DescentSpec,
     Frame,
-    frame_grid,
     frame_meta,
     random_sun,
 )
 from landsafe.render.geometry import Sun
 from landsafe.render.observation import Observation
 from landsafe.render.sensors import CameraSpec, LidarSpec, RadarSpec, SensorRig, TierSpec
+from landsafe.terrain.grid import frame_grid
 
 __all__ = [
     "CameraSpec",

@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from landsafe.terrain.benchutil import median_time
+from landsafe.terrain.tables import SENSORS, TIER_SENSORS
+from landsafe.terrain.timing import median_time
 
 __all__ = ["BENCHMARKS"]
 
@@ -43,7 +44,7 @@ def _terrain():
 
 
 def _pose(alt):
-    from landsafe.render.geometry import nadir_pose
+    from landsafe.terrain.frames import nadir_pose
 
     return nadir_pose([0.0, 0.0, alt + 0.0], tilt=(0.02, -0.015))
 
@@ -65,7 +66,7 @@ def _scene(alt: float, active: tuple, with_sun: bool):
 def bench_camera_warm() -> dict:
     from landsafe.render.camera import render_radiance
 
-    fs, pose, rig = _scene(3000.0, ("radar", "camera"), True)
+    fs, pose, rig = _scene(3000.0, TIER_SENSORS[2], True)
     r = median_time(lambda: render_radiance(fs, pose, rig.camera, seed=1), repeat=3, warmup=1)
     return {**r, "target_s": 1.5, "shape": list(rig.camera.shape), "spp": rig.camera.spp}
 
@@ -75,7 +76,7 @@ import time, numpy as np
 t0 = time.perf_counter()
 from landsafe.render import SensorRig, Sun
 from landsafe.render.camera import render_radiance
-from landsafe.render.geometry import nadir_pose
+from landsafe.terrain.frames import nadir_pose
 from landsafe.render.scene import build_scene
 class H:
     def height(self, x, y):
@@ -116,7 +117,7 @@ def bench_camera_cold() -> dict:
 def bench_lidar() -> dict:
     from landsafe.render.lidar import render_lidar
 
-    fs, pose, rig = _scene(600.0, ("radar", "camera", "lidar"), True)
+    fs, pose, rig = _scene(600.0, SENSORS, True)
     rng = np.random.default_rng(0)
     r = median_time(lambda: render_lidar(fs, pose, rig.lidar, rng=rng), repeat=15, warmup=3)
     return {**r, "target_s": 0.010, "shape": list(rig.lidar.shape)}
@@ -125,7 +126,7 @@ def bench_lidar() -> dict:
 def bench_radar() -> dict:
     from landsafe.render.radar import render_radar
 
-    fs, pose, rig = _scene(600.0, ("radar", "camera", "lidar"), True)
+    fs, pose, rig = _scene(600.0, SENSORS, True)
     rng = np.random.default_rng(0)
     r = median_time(lambda: render_radar(fs, pose, rig.radar, rng=rng), repeat=15, warmup=3)
     return {**r, "target_s": 0.005, "beams": list(rig.radar.shape),
@@ -135,7 +136,8 @@ def bench_radar() -> dict:
 def bench_scene_build() -> dict:
     """Mesh + BVH at the default vertex budget (tier 3 frame, 600 m)."""
     from landsafe.render import SensorRig, Sun
-    from landsafe.render.scene import DEFAULT_VERTEX_BUDGET, build_scene
+    from landsafe.render.footprint import DEFAULT_VERTEX_BUDGET
+    from landsafe.render.scene import build_scene
 
     rig = SensorRig()
     t = _terrain()
@@ -144,7 +146,7 @@ def bench_scene_build() -> dict:
     mesh_s, bvh_s, nverts = [], [], 0
     for _ in range(3):
         t0 = time.perf_counter()
-        fs = build_scene(t, pose, rig, ("radar", "camera", "lidar"), sun=Sun(30, 135))
+        fs = build_scene(t, pose, rig, SENSORS, sun=Sun(30, 135))
         t1 = time.perf_counter()
         _ = fs.scene
         t2 = time.perf_counter()
@@ -194,10 +196,10 @@ def bench_ray_rate() -> dict:
     The three are timed round-robin (medians of 15), so load on the shared
     machine hits them alike; ``ratio`` = plain time / ours time (>= 0.8 wanted).
     """
-    from landsafe.render.geometry import pixel_directions, rays_world
-    from landsafe.render.scene import morton_order
+    from landsafe.render.raycast import morton_order
+    from landsafe.terrain.frames import pixel_directions, rays_world
 
-    fs, pose, rig = _scene(600.0, ("radar", "camera", "lidar"), True)
+    fs, pose, rig = _scene(600.0, SENSORS, True)
     import drjit as dr
 
     mi = fs.mi

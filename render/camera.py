@@ -25,8 +25,9 @@ import math
 
 import numpy as np
 
-from landsafe.render.geometry import focal_length_px, mitsuba_to_world
+from landsafe.render.geometry import mitsuba_to_world
 from landsafe.render.noise import detector_counts
+from landsafe.terrain.frames import focal_length_px
 
 __all__ = ["render_radiance", "auto_exposure", "expose", "motion_blur_shift", "apply_motion_blur",
            "sun_emitter", "CAMERA_INTEGRATOR"]

@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import argparse
 
-from landsafe.terrain.config import non_negative_int, positive_int
+from landsafe.render.footprint import DEFAULT_VERTEX_BUDGET
+from landsafe.terrain.argtypes import non_negative_int, positive_int
 
 __all__ = ["register"]
-
-#: Mirrors landsafe.render.scene.DEFAULT_VERTEX_BUDGET (kept here so --help needs no numpy).
-DEFAULT_VERTEX_BUDGET = 1_000_000
 
 
 def _altitude(text: str) -> float:

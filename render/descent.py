@@ -32,7 +32,7 @@ from importlib import resources
 
 import numpy as np
 
-from landsafe.render.geometry import NADIR, Sun, rotation_matrix
+from landsafe.render.geometry import Sun
 from landsafe.render.sensors import SensorRig
 from landsafe.terrain.config import (
     ConfigError,
@@ -42,8 +42,10 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
+from landsafe.terrain.frames import NADIR, rotation_matrix
+from landsafe.terrain.tables import SENSORS
 
-__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta", "frame_grid", "footprint_side",
+__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta",
            "random_sun"]
 
 
@@ -413,46 +415,5 @@ def frame_meta(frame: Frame, rig: SensorRig, sun) -> dict:
         "nav_pose": np.asarray(frame.nav_pose, dtype=float).tolist(),
         "angular_rate": np.asarray(frame.nav_angular_rate, dtype=float).tolist(),
         "sun": sun.to_dict(),
-        "sensors": {name: sensor_meta(rig, name) for name in ("radar", "camera", "lidar")},
+        "sensors": {name: sensor_meta(rig, name) for name in SENSORS},
     }
-
-
-def footprint_side(meta: dict, sensor: str | None = None) -> float:
-    """Ground footprint width (m) of a sensor at the meta's nav altitude (nadir).
-
-    ``sensor`` defaults to the camera in tiers 2-3 and the radar in tier 1.
-    """
-    if sensor is None:
-        sensor = "radar" if int(meta["tier"]) == 1 else "camera"
-    fov = math.radians(float(meta["sensors"][sensor]["fov_deg"]))
-    return 2.0 * float(meta["altitude"]) * math.tan(fov / 2.0)
-
-
-def frame_grid(meta: dict, cells: int = 64):
-    """Terrain-fixed safety grid of a frame, from onboard-safe ``meta`` only.
-
-    Centred on the ground point of the navigation boresight (ground height
-    estimated as ``nav z - altitude``); side = the camera footprint (tiers 2-3)
-    or the radar footprint (tier 1); cell size snapped to the nearest power of
-    two metres; ``x0``, ``y0`` multiples of the cell size (a global lattice).
-
-    Returns
-    -------
-    landsafe.terrain.SafetyGrid with ``nx = ny = cells``.
-    """
-    from landsafe.terrain import SafetyGrid
-
-    if int(cells) != cells or cells < 1:
-        raise ConfigError(f"cells = {cells!r}: expected a positive integer")
-    pose = np.asarray(meta["nav_pose"], dtype=float)
-    origin, axis = pose[:3, 3], pose[:3, 2]
-    ground = origin[2] - float(meta["altitude"])
-    if axis[2] >= -1e-6:
-        raise ConfigError("nav_pose: boresight does not point below the horizon")
-    t = (ground - origin[2]) / axis[2]
-    cx, cy = origin[0] + t * axis[0], origin[1] + t * axis[1]
-    side = footprint_side(meta)
-    cell = 2.0 ** round(math.log2(max(side / cells, 1e-6)))
-    x0 = math.floor((cx - 0.5 * cells * cell) / cell + 0.5) * cell
-    y0 = math.floor((cy - 0.5 * cells * cell) / cell + 0.5) * cell
-    return SafetyGrid(x0=x0, y0=y0, cell=cell, nx=int(cells), ny=int(cells))

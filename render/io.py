@@ -20,28 +20,23 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.datasets.io import atomic_path, atomic_write_text
+from landsafe.terrain import exr
+from landsafe.terrain.fileio import atomic_path, atomic_write_text
 
 __all__ = ["write_exr", "read_exr", "write_frame", "preview_png"]
 
 
 def write_exr(path, channels: dict[str, np.ndarray]) -> None:
-    """Write float32 2-D arrays as the named channels of one EXR file (ZIP)."""
-    import OpenEXR
+    """Write 2-D arrays as the named channels of one EXR file, atomically.
 
-    chans = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in channels.items()}
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    The encoding is :func:`landsafe.terrain.exr.write_exr`'s (ZIP, one thread,
+    byte-stable).
+    """
     with atomic_path(path, suffix=".exr") as tmp:
-        with OpenEXR.File(header, chans) as f:
-            f.write(str(tmp))
+        exr.write_exr(tmp, channels)
 
 
-def read_exr(path) -> dict[str, np.ndarray]:
-    """Channels of an EXR file as float32 arrays."""
-    import OpenEXR
-
-    with OpenEXR.File(str(path), separate_channels=True) as f:
-        return {k: np.asarray(c.pixels) for k, c in f.channels().items()}
+read_exr = exr.read_exr
 
 
 def _stretch(a, lo=1.0, hi=99.5, gamma=1.0):

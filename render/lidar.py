@@ -20,8 +20,8 @@ import functools
 
 import numpy as np
 
-from landsafe.render.geometry import pixel_directions
-from landsafe.render.scene import morton_order
+from landsafe.render.raycast import morton_order
+from landsafe.terrain.frames import pixel_directions
 
 __all__ = ["render_lidar", "scan_grid"]
 

@@ -1,7 +1,8 @@
 """The result of rendering one frame, and truth hazard masks per sensor pixel.
 
 :class:`Observation` keeps what the spacecraft measures (sensor arrays and
-the onboard-safe ``meta``) apart from ``truth`` (scoring only).
+the onboard-safe ``meta``; :class:`OnboardObservation` is that part alone)
+apart from ``truth`` (scoring only).
 
 Truth hazard masks (:func:`hazard_masks`): a sensor pixel is ``rock`` when
 its true hit point lies inside the footprint of a catalogued rock (horizontal
@@ -20,11 +21,43 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Observation", "hazard_masks", "ONBOARD_ARRAYS"]
+__all__ = ["Observation", "OnboardObservation", "hazard_masks", "ONBOARD_ARRAYS"]
 
 #: Sensor arrays of an observation (onboard-safe).
 ONBOARD_ARRAYS = ("camera", "camera_counts", "lidar_range", "lidar_intensity", "radar_range",
                   "radar_waveform", "radar_window_start")
+
+
+@dataclass(frozen=True, slots=True)
+class OnboardObservation:
+    """A stored frame's onboard view: what the spacecraft measured, nothing true.
+
+    The fields are those of :class:`Observation` that onboard code may read
+    (:data:`ONBOARD_ARRAYS`) plus ``meta``: ``camera``, ``lidar_range``, ``lidar_intensity``,
+    ``radar_range`` float32 arrays (NaN = invalid / inactive),
+    ``camera_counts`` uint16 or None, ``radar_waveform`` (rows, cols, n_bins)
+    and ``radar_window_start`` or None, ``meta`` the onboard-safe frame
+    metadata (``meta.json["onboard"]``).
+
+    There is no ``truth`` attribute and no reference back to the sample or
+    its folder (frozen, slotted: none can be attached), so fusion code handed
+    this object cannot reach the truth layers. Evaluation code reads truth
+    from ``Sample.truth``; :meth:`Observation.onboard` gives this view of a
+    freshly rendered frame.
+    """
+
+    camera: np.ndarray
+    camera_counts: np.ndarray | None
+    lidar_range: np.ndarray
+    lidar_intensity: np.ndarray
+    radar_range: np.ndarray
+    meta: dict
+    radar_waveform: np.ndarray | None = None
+    radar_window_start: np.ndarray | None = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Onboard sensor arrays by name (``None`` entries left out)."""
+        return {k: getattr(self, k) for k in ONBOARD_ARRAYS if getattr(self, k) is not None}
 
 
 @dataclass
@@ -66,7 +99,12 @@ class Observation:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Onboard sensor arrays by name (``None`` entries left out)."""
-        return {k: getattr(self, k) for k in ONBOARD_ARRAYS if getattr(self, k) is not None}
+        return self.onboard().arrays()
+
+    def onboard(self) -> OnboardObservation:
+        """The onboard view of this frame: sensor arrays and meta, no truth."""
+        return OnboardObservation(meta={k: v for k, v in self.meta.items() if k != "truth"},
+                                  **{k: getattr(self, k) for k in ONBOARD_ARRAYS})
 
     def truth_arrays(self) -> dict[str, np.ndarray]:
         """Truth arrays by flat name (``hazards`` flattened to ``<sensor>_<kind>``)."""

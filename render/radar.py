@@ -37,8 +37,8 @@ import math
 
 import numpy as np
 
-from landsafe.render.geometry import pixel_directions
-from landsafe.render.scene import morton_order
+from landsafe.render.raycast import morton_order
+from landsafe.terrain.frames import pixel_directions
 
 __all__ = ["beam_pattern", "beam_rays", "render_radar", "waveform_range"]
 

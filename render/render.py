@@ -38,13 +38,16 @@ from landsafe.render.camera import (
     render_radiance,
 )
 from landsafe.render.descent import frame_meta
-from landsafe.render.geometry import Sun, pixel_directions, rays_world
+from landsafe.render.footprint import DEFAULT_VERTEX_BUDGET
+from landsafe.render.geometry import Sun
 from landsafe.render.lidar import render_lidar
 from landsafe.render.noise import noise_streams, seed_record
 from landsafe.render.observation import Observation, hazard_masks
 from landsafe.render.radar import render_radar
-from landsafe.render.scene import DEFAULT_VERTEX_BUDGET, build_scene
+from landsafe.render.scene import build_scene
 from landsafe.render.sensors import SensorRig
+from landsafe.terrain.config import ConfigError
+from landsafe.terrain.frames import pixel_directions, rays_world
 
 __all__ = ["render_frame", "release"]
 
@@ -64,7 +67,7 @@ def release() -> None:
         pass
 
 
-def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None = None, *,
+def render_frame(terrain, frame, rig: SensorRig | None, sun: Sun, *,
                  seed=0, noise: bool = True, truth: bool = True,
                  vertex_budget: int = DEFAULT_VERTEX_BUDGET, gsd_factor: float = 1.0,
                  scene=None) -> Observation:
@@ -77,7 +80,8 @@ def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None =
         From :class:`~landsafe.render.Descent` (``pose``, ``nav_pose``,
         ``active``, ``angular_rate``...).
     rig : SensorRig, default ``SensorRig()`` (Table 1)
-    sun : Sun, default ``Sun()``
+    sun : Sun
+        Required: a frame has no default sun.
     seed : int or SeedSequence
         Root of the per-sensor noise streams (recorded in ``truth["render"]``).
     noise : bool
@@ -95,7 +99,8 @@ def render_frame(terrain, frame, rig: SensorRig | None = None, sun: Sun | None =
     Observation
     """
     rig = rig or SensorRig()
-    sun = sun or Sun()
+    if not isinstance(sun, Sun):
+        raise ConfigError(f"sun = {sun!r}: expected a landsafe.render.Sun (no default sun)")
     streams = noise_streams(seed)
     rngs = {k: np.random.default_rng(s) for k, s in streams.items()}
     active = tuple(frame.active)

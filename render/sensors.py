@@ -45,11 +45,10 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
+from landsafe.terrain.tables import SENSORS, TIER_SENSORS
 
 __all__ = ["RadarSpec", "CameraSpec", "LidarSpec", "TierSpec", "SensorRig", "SENSORS"]
 
-#: Sensor names, in the order of Table 1.
-SENSORS = ("radar", "camera", "lidar")
 
 
 def _check_shape(name: str, shape) -> tuple[int, int]:
@@ -233,8 +232,6 @@ class TierSpec:
             )
 
 
-#: Active sensors per tier (Table 2).
-TIER_SENSORS = {1: ("radar",), 2: ("radar", "camera"), 3: ("radar", "camera", "lidar")}
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from landsafe.terrain.benchutil import median_time
+from landsafe.terrain.timing import median_time
 
 __all__ = ["BENCHMARKS", "bench_terrain"]
 
@@ -49,7 +49,9 @@ def _sample_points_512() -> dict:
 
 def _truth(cell: float):
     def run() -> dict:
-        from landsafe.terrain.truth import LanderSpec, SafetyGrid, ground_truth
+        from landsafe.terrain.grid import SafetyGrid
+        from landsafe.terrain.lander import LanderSpec
+        from landsafe.terrain.truth import ground_truth
 
         terrain = bench_terrain()
         grid = SafetyGrid(-32 * cell, -32 * cell, cell, 64, 64)

@@ -155,7 +155,7 @@ class Catalogue:
 
     def save(self, path: str | Path) -> None:
         """Write JSON atomically."""
-        from landsafe.datasets.io import atomic_write_text
+        from landsafe.terrain.fileio import atomic_write_text
 
         atomic_write_text(path, self.to_json())
 

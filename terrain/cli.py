@@ -12,7 +12,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from landsafe.terrain.config import ConfigError, non_negative_int
+from landsafe.terrain.argtypes import non_negative_int
+from landsafe.terrain.config import ConfigError
 
 __all__ = ["register"]
 
@@ -56,8 +57,8 @@ def _with_status(msg: str):
 
 
 def _cmd_preview(args) -> int:
+    from landsafe.terrain.lander import LanderSpec
     from landsafe.terrain.preview import write_preview
-    from landsafe.terrain.truth import LanderSpec
 
     if not str(args.out).lower().endswith(".png"):
         raise ConfigError(f"--out {args.out}: expected a .png path")
@@ -96,7 +97,7 @@ def _cmd_export(args) -> int:
 
 
 def _cmd_catalogue(args) -> int:
-    from landsafe.datasets.io import atomic_write_text
+    from landsafe.terrain.fileio import atomic_write_text
 
     terrain = _terrain(args)
     cat = terrain.catalogue

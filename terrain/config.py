@@ -30,8 +30,6 @@ __all__ = [
     "load_toml",
     "to_mapping",
     "validate",
-    "non_negative_int",
-    "positive_int",
 ]
 
 T = TypeVar("T")
@@ -192,26 +190,3 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(f"{path}: no such file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from None
-
-
-def _int_at_least(lo: int):
-    import argparse
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if value < lo:
-            raise argparse.ArgumentTypeError(
-                f"{value} is out of range: expected an integer >= {lo}")
-        return value
-
-    parse.__name__ = f"integer >= {lo}"
-    return parse
-
-
-#: argparse ``type=`` for seeds and counts that may be zero.
-non_negative_int = _int_at_least(0)
-#: argparse ``type=`` for counts that must be at least one.
-positive_int = _int_at_least(1)

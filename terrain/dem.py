@@ -120,7 +120,7 @@ def dem_window(terrain, *, x0: float, y0: float, dx: float, nx: int, ny: int,
 
 def save_dem(path, z, *, x0: float, y0: float, dx: float, dy: float | None = None) -> Path:
     """Write a DEM raster (row 0 = south) as ``.npy`` (+ ``.json``) or GeoTIFF (atomic)."""
-    from landsafe.datasets.io import atomic_path, atomic_write_text
+    from landsafe.terrain.fileio import atomic_path, atomic_write_text
 
     path = Path(path)
     dy = dx if dy is None else dy

@@ -45,7 +45,7 @@ def mesh_window(terrain, *, x0: float, y0: float, dx: float, nx: int, ny: int,
 
 def export_mesh(mesh, path) -> Path:
     """Write a mesh as PLY or OBJ (by the file suffix), atomically."""
-    from landsafe.datasets.io import atomic_path
+    from landsafe.terrain.fileio import atomic_path
 
     path = Path(path)
     kind = path.suffix.lower().lstrip(".")

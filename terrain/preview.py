@@ -6,7 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.terrain.truth import LanderSpec, SafetyGrid, ground_truth
+from landsafe.terrain.grid import SafetyGrid
+from landsafe.terrain.lander import LanderSpec
+from landsafe.terrain.truth import ground_truth
 
 __all__ = ["write_preview"]
 
@@ -41,7 +43,7 @@ def write_preview(terrain, path, *, center: tuple[float, float] = (0.0, 0.0),
     from matplotlib.collections import EllipseCollection
     from matplotlib.colors import LightSource, ListedColormap
 
-    from landsafe.datasets.io import atomic_path
+    from landsafe.terrain.fileio import atomic_path
 
     say = progress or (lambda _msg: None)
     cx, cy = center

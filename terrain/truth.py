@@ -39,99 +39,19 @@ hazard alone, so with ``unsafe_fraction = 0``,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from landsafe.terrain.config import ConfigError, bounds, from_mapping, to_mapping, validate
+from landsafe.terrain.config import ConfigError
+from landsafe.terrain.grid import SafetyGrid
 from landsafe.terrain.index import pairs_points
+from landsafe.terrain.lander import LanderSpec
 
-__all__ = ["LanderSpec", "SafetyGrid", "GroundTruth", "ground_truth", "candidate_positions"]
+__all__ = ["GroundTruth", "ground_truth", "candidate_positions"]
 
 HAZARDS = ("slope", "rock", "crater", "roughness")
 _MAX_SAMPLES = 4_000_000
-
-
-@dataclass
-class LanderSpec:
-    """Lander limits (defaults: MER/MSL-class, DESIGN.md: 15 deg, 0.5 m rocks)."""
-
-    footprint_diameter_m: float = field(default=4.0, metadata=bounds(0.05, 1000.0))
-    max_slope_deg: float = field(default=15.0, metadata=bounds(0.0, 89.0))
-    max_rock_height_m: float = field(default=0.5, metadata=bounds(0.0, 100.0))
-    max_roughness_m: float = field(default=0.15, metadata=bounds(0.0, 100.0))
-    min_crater_depth_m: float = field(default=0.5, metadata=bounds(0.0, 1e5))
-
-    def __post_init__(self):
-        validate(self, _path="lander")
-
-    def to_dict(self) -> dict:
-        return to_mapping(self)
-
-    @classmethod
-    def from_mapping(cls, data) -> LanderSpec:
-        return from_mapping(cls, data, _path="lander")
-
-
-@dataclass(frozen=True)
-class SafetyGrid:
-    """A terrain-fixed grid of square cells.
-
-    Cell ``(j, i)`` spans ``x in [x0 + i cell, x0 + (i+1) cell)`` and
-    ``y in [y0 + j cell, y0 + (j+1) cell)``; row 0 is the south edge.
-    """
-
-    x0: float
-    y0: float
-    cell: float
-    nx: int
-    ny: int
-
-    def __post_init__(self):
-        if not (isinstance(self.cell, (int, float)) and self.cell > 0 and math.isfinite(
-                self.cell)):
-            raise ConfigError(f"grid.cell = {self.cell!r}: expected a number > 0 (m)")
-        for k in ("nx", "ny"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not float(v).is_integer() or v < 1:
-                raise ConfigError(f"grid.{k} = {v!r}: expected an integer >= 1")
-            object.__setattr__(self, k, int(v))
-        object.__setattr__(self, "x0", float(self.x0))
-        object.__setattr__(self, "y0", float(self.y0))
-        object.__setattr__(self, "cell", float(self.cell))
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return (self.ny, self.nx)
-
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """``(x_min, x_max, y_min, y_max)`` in metres."""
-        return (self.x0, self.x0 + self.nx * self.cell, self.y0, self.y0 + self.ny * self.cell)
-
-    def centers(self) -> tuple[np.ndarray, np.ndarray]:
-        """Cell centre coordinates ``(x, y)``, each (ny, nx), metres."""
-        xc = self.x0 + (np.arange(self.nx) + 0.5) * self.cell
-        yc = self.y0 + (np.arange(self.ny) + 0.5) * self.cell
-        return np.broadcast_to(xc[None, :], self.shape).copy(), np.broadcast_to(
-            yc[:, None], self.shape).copy()
-
-    def cell_of(self, x, y) -> tuple[np.ndarray, np.ndarray]:
-        """Indices ``(j, i)`` of the cells holding points ``(x, y)`` (may be outside)."""
-        i = np.floor((np.asarray(x) - self.x0) / self.cell).astype(np.int64)
-        j = np.floor((np.asarray(y) - self.y0) / self.cell).astype(np.int64)
-        return j, i
-
-    def to_dict(self) -> dict:
-        return {"x0": self.x0, "y0": self.y0, "cell": self.cell, "nx": self.nx, "ny": self.ny}
-
-    @classmethod
-    def from_dict(cls, d) -> SafetyGrid:
-        extra = set(d) - {"x0", "y0", "cell", "nx", "ny"}
-        if extra:
-            raise ConfigError(f"unknown key {sorted(extra)[0]!r} in grid; allowed keys: "
-                              "cell, nx, ny, x0, y0")
-        return cls(d["x0"], d["y0"], d["cell"], d["nx"], d["ny"])
 
 
 @dataclass

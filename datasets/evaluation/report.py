@@ -1,0 +1,270 @@
+"""The evaluation report: claims checked with numbers, metrics table, HTML and Markdown.
+
+:func:`write_report` writes ``report.html`` (self-contained: every figure
+embedded as base64 PNG) and ``report.md`` (figures linked beside it) into the
+results folder, with the paper's claims as
+:func:`landsafe.datasets.evaluation.claims.check_claims` judges them.
+:func:`format_table` is the metrics table as text.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+
+from landsafe.datasets.evaluation.claims import check_claims, lookup
+from landsafe.fusion.names import SCORES, TIER_KEYS, TIER_SENSORS
+from landsafe.terrain.config import LandsafeError
+from landsafe.terrain.fileio import atomic_write_text
+
+__all__ = [
+    "TABLE_COLUMNS",
+    "load_metrics",
+    "metrics_table",
+    "format_table",
+    "fault_table",
+    "write_report",
+]
+
+
+#: (key in metrics.json, column header, format)
+TABLE_COLUMNS = (
+    ("roc_auc", "AUC", ".3f"),
+    ("average_precision", "AP", ".3f"),
+    ("false_safe_rate", "false-safe", ".3f"),
+    ("safe_area_at_99_recall", "safe@99%", ".3f"),
+    ("brier", "Brier", ".3f"),
+    ("calibrated.brier", "Brier cal", ".3f"),
+    ("ece", "ECE", ".3f"),
+    ("calibrated.ece", "ECE cal", ".3f"),
+    ("site_success", "site", ".2f"),
+    ("site_success_random", "site rnd", ".2f"),
+    ("moderate_share", "moderate", ".2f"),
+    ("n_cells", "cells", "d"),
+)
+
+
+def load_metrics(results_dir: str | Path) -> dict:
+    """Read ``RESULTS/metrics.json``; a clear error when it is missing or not ours."""
+    path = Path(results_dir) / "metrics.json"
+    if not path.is_file():
+        raise LandsafeError(f"{path}: no metrics.json; run `landsafe evaluate` first")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise LandsafeError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or "engines" not in data:
+        raise LandsafeError(f"{path}: no 'engines' table; not a landsafe metrics file")
+    return data
+
+
+def metrics_table(metrics: dict) -> tuple[list[str], list[list[str]]]:
+    """The engine × tier metrics table as header and string rows ('—' for null)."""
+    header = ["engine", "tier"] + [h for _, h, _ in TABLE_COLUMNS]
+    rows = []
+    for e in SCORES:
+        for t in TIER_KEYS:
+            d = lookup(metrics.get("engines"), f"{e}.{t}")
+            if d is None:
+                continue
+            row = [e, t]
+            prob = d.get("score_is_probability", e in ("bayes", "learned"))
+            for key, _, fmt in TABLE_COLUMNS:
+                v = lookup(d, key)
+                cell = "—" if v is None else format(int(v) if fmt == "d" else v, fmt)
+                if key in ("brier", "ece") and not prob and v is not None:
+                    cell += "*"  # the raw score is not a probability (uncalibrated)
+                row.append(cell)
+            rows.append(row)
+    return header, rows
+
+
+TABLE_FOOTNOTE = ("* Brier/ECE of a score that is not a probability (fuzzy, evidential and "
+                  "their min/max/avg): uncalibrated; 'cal' = after isotonic calibration on val.")
+
+
+def _fixed_width_row(row: list[str], widths: list[int]) -> str:
+    """One table row: engine and tier left-aligned, the numbers right-aligned."""
+    return "  ".join(c.rjust(w) if i > 1 else c.ljust(w)
+                     for i, (c, w) in enumerate(zip(row, widths, strict=True)))
+
+
+def format_table(metrics: dict) -> str:
+    """The metrics table as fixed-width text (what ``landsafe report --print-table`` prints)."""
+    header, rows = metrics_table(metrics)
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    out = [_fixed_width_row(header, widths), "  ".join("-" * w for w in widths)]
+    last = None
+    for r in rows:
+        if last is not None and r[0] != last:
+            out.append("")
+        out.append(_fixed_width_row(r, widths))
+        last = r[0]
+    out += ["", TABLE_FOOTNOTE]
+    return "\n".join(out)
+
+
+_FAULT_COLUMNS = (("roc_auc", "ΔAUC"), ("false_safe_rate", "Δfalse-safe"),
+                  ("safe_area_at_99_recall", "Δsafe@99%"), ("brier", "ΔBrier"),
+                  ("site_success", "Δsite"), ("mean_score", "Δmean score"))
+
+
+def fault_table(metrics: dict) -> tuple[list[str], list[list[str]]]:
+    """Fault runs as rows (fault, engine, tier) of metric changes; unchanged tiers left out."""
+    header = ["fault", "engine", "tier"] + [h for _, h in _FAULT_COLUMNS]
+    rows = []
+    for key, f in (metrics.get("faults") or {}).items():
+        sensor = key.split("_")[0]
+        for e in SCORES:
+            for t in TIER_KEYS:
+                d = lookup(f, f"delta.{e}.{t}")
+                if d is None or sensor not in _tier_sensors(t):
+                    continue
+                rows.append([key.replace("_", " "), e, t] + [
+                    "—" if d.get(k) is None else f"{d[k]:+.3f}" for k, _ in _FAULT_COLUMNS])
+    return header, rows
+
+
+def _tier_sensors(t: str) -> tuple:
+    return TIER_SENSORS[int(t)]
+
+
+def _md_table(header, rows) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _html_table(header, rows) -> str:
+    h = "".join(f"<th>{html.escape(c)}</th>" for c in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
+                   for r in rows)
+    return f"<table class='metrics'><thead><tr>{h}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _kv_rows(d: dict, prefix="") -> list[list[str]]:
+    rows = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            rows += _kv_rows(v, f"{prefix}{k}.")
+        elif isinstance(v, float):
+            rows.append([prefix + k, f"{v:.4g}"])
+        elif v is None or isinstance(v, (int, str, bool)):
+            rows.append([prefix + k, "—" if v is None else str(v)])
+    return rows
+
+
+_CSS = """
+body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;font-size:12px;margin:1em 0}
+th,td{border:1px solid #ccc;padding:2px 6px;text-align:right}
+th{background:#f0f0f0}td:first-child,td:nth-child(2){text-align:left}
+.supported{color:#1a7f37}.partly{color:#9a6700}.not{color:#cf222e}.undetermined{color:#666}
+figure{margin:1.5em 0}figure img{max-width:100%;border:1px solid #eee}
+figcaption{font-size:13px;color:#555}
+"""
+
+
+def _verdict_class(v: str) -> str:
+    return {"supported": "supported", "partly supported": "partly",
+            "not supported": "not"}.get(v, "undetermined")
+
+
+def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dict:
+    """Write ``report.html`` (self-contained) and ``report.md`` into ``results_dir``.
+
+    Figures are the PNGs listed in ``metrics["figures"]`` (name -> path relative
+    to the results folder), in that order; missing files are reported, not fatal.
+
+    Returns
+    -------
+    dict with ``html``, ``markdown`` (paths), ``claims`` and ``figures`` (embedded names).
+    """
+    results_dir = Path(results_dir)
+    metrics = metrics if metrics is not None else load_metrics(results_dir)
+    claims = check_claims(metrics)
+    header, rows = metrics_table(metrics)
+    figures = metrics.get("figures") or {}
+    captions = metrics.get("figure_captions") or {}
+    title = f"landsafe evaluation: {metrics.get('dataset', {}).get('name', results_dir.name)}"
+
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
+             f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
+    md = [f"# {title}", ""]
+    info = {k: metrics[k] for k in ("dataset",) if k in metrics}
+    if "model" in metrics:
+        prov = metrics["model"].get("provenance") or {}
+        info["model"] = {"path": metrics["model"].get("path"),
+                         **{k: prov[k] for k in ("recipe", "train_frames", "train_cells",
+                                                 "val_frames", "created") if k in prov}}
+    if info:
+        parts.append("<h2>Data</h2>" + _html_table(["key", "value"], _kv_rows(info)))
+        md += ["## Data", "", _md_table(["key", "value"], _kv_rows(info)), ""]
+    parts.append("<h2>The paper's claims, tested</h2><ul>")
+    md += ["## The paper's claims, tested", ""]
+    for c in claims:
+        parts.append(f"<li><b>{html.escape(c['claim'])}</b> <span class='"
+                     f"{_verdict_class(c['verdict'])}'>[{c['verdict']}]</span><br>"
+                     f"{html.escape(c['evidence'])}</li>")
+        md.append(f"- **{c['claim']}** [{c['verdict']}] {c['evidence']}")
+    parts.append("</ul>")
+    md.append("")
+    notes = ("Unsafe cells are the positive class for AUC and AP. false-safe = share of unsafe "
+             "cells scored ≥ 0.5. safe@99% = share of safe cells still declared safe at 99 % "
+             "hazard recall. Brier and ECE treat the score as P(safe): fuzzy and evidential "
+             "scores are not probabilities (uncalibrated); 'cal' = after isotonic calibration "
+             "fitted on the validation split. site = the best-scored cell (lander-footprint "
+             "margin from unobserved cells and the grid edge) is truly safe, mean over test "
+             "frames; 'site rnd' = a random eligible cell (expected value). Unobserved cells "
+             "are excluded and counted. " + TABLE_FOOTNOTE)
+    parts.append(f"<h2>Metrics (test split)</h2><p>{html.escape(notes)}</p>"
+                 + _html_table(header, rows))
+    md += ["## Metrics (test split)", "", notes, "", _md_table(header, rows), ""]
+    if metrics.get("faults"):
+        fh, fr = fault_table(metrics)
+        fnote = ("Each sensor in turn failed (no data) or degraded (noise x5, 20 % dropouts) "
+                 "on every test frame where it is active; change of each metric, fault minus "
+                 "nominal (tiers where the sensor is off are unchanged and left out).")
+        parts.append("<h2>Sensor faults: metric change (fault - nominal)</h2>"
+                     f"<p>{html.escape(fnote)}</p>" + _html_table(fh, fr))
+        md += ["## Sensor faults: metric change (fault - nominal)", "", fnote, "",
+               _md_table(fh, fr), ""]
+    for key, heading in (("evidential_fault", "Failed sensor: how each engine reacts"),
+                         ("evidential_degraded", "Degraded sensor: how each engine reacts"),
+                         ("agreement", "Evidential certainty and sensor agreement"),
+                         ("timings", "Time per frame"),
+                         ("detectors", "Detector quality"),
+                         ("registration", "Registration error")):
+        if metrics.get(key):
+            kv = _kv_rows(metrics[key])
+            parts.append(f"<h2>{heading}</h2>" + _html_table(["quantity", "value"], kv))
+            md += [f"## {heading}", "", _md_table(["quantity", "value"], kv), ""]
+    if metrics.get("warnings"):  # what the evaluation had to do without
+        parts.append("<h2>Warnings</h2><ul>" + "".join(
+            f"<li>{html.escape(w)}</li>" for w in metrics["warnings"]) + "</ul>")
+        md += ["## Warnings", "", *(f"- {w}" for w in metrics["warnings"]), ""]
+    embedded, missing = [], []
+    parts.append("<h2>Figures</h2>")
+    md += ["## Figures", ""]
+    for name, rel in figures.items():
+        p = results_dir / rel
+        cap = captions.get(name, name)
+        if not p.is_file():
+            missing.append(rel)
+            continue
+        b64 = base64.b64encode(p.read_bytes()).decode("ascii")
+        parts.append(f"<figure id='{html.escape(name)}'><img alt='{html.escape(name)}' "
+                     f"src='data:image/png;base64,{b64}'><figcaption>{html.escape(cap)}"
+                     "</figcaption></figure>")
+        md += [f"![{cap}]({rel})", ""]
+        embedded.append(name)
+    if missing:
+        parts.append("<p>Missing figures: " + html.escape(", ".join(missing)) + "</p>")
+    parts.append("</body></html>")
+    html_path, md_path = results_dir / "report.html", results_dir / "report.md"
+    atomic_write_text(html_path, "\n".join(parts))
+    atomic_write_text(md_path, "\n".join(md))
+    return {"html": html_path, "markdown": md_path, "claims": claims, "figures": embedded,
+            "missing": missing}

@@ -1,0 +1,191 @@
+"""The whole onboard chain for one frame: features, three engines, decision fusion.
+
+:class:`OnboardPipeline` runs features (:func:`~landsafe.fusion.features.extract_features`,
+paper section 3) -> the fuzzy (Eq. 9), naive-Bayes (Eq. 13) and Dempster-Shafer
+(Eqs. 14-15) engines -> decision fusion min / max / avg (Eqs. 16-18) and the
+learned stacking. It reads only what a spacecraft has: the sensor arrays, the
+onboard frame meta and the lander spec; never ground truth.
+
+>>> pipeline = OnboardPipeline.from_model(load_model("build/models/small.json"))
+>>> out = pipeline.run(observation, meta, grid, lander)
+>>> out.scores["min"]            # (ny, nx), NaN outside out.observed
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from landsafe.fusion.bayes import TieredBayes
+from landsafe.fusion.decision import LearnedFusion, decision_fusion
+from landsafe.fusion.evidential import EvidentialEngine
+from landsafe.fusion.features import FeatureSet, extract_features
+from landsafe.fusion.fuzzy import FuzzyEngine
+from landsafe.fusion.model import check_model
+from landsafe.fusion.names import ENGINES, TIER_SENSORS
+from landsafe.terrain.config import ConfigError
+from landsafe.terrain.lander import LanderSpec
+
+__all__ = ["OnboardPipeline", "PipelineOutput"]
+
+
+@dataclass
+class PipelineOutput:
+    """Everything the onboard pipeline made for one frame.
+
+    ``features`` are the tier's Table 3 features (FeatureSet: ``.aux``,
+    ``.observed``, detections); ``scores`` maps every engine and fusion (fuzzy,
+    bayes, evidential, min, max, avg, learned) to a ``(ny, nx)`` grid, NaN
+    outside ``observed``; ``layers`` holds the evidential ``m_theta`` and
+    ``conflict`` and the fuzzy per-sensor scores; ``timings`` seconds per stage.
+    """
+
+    tier: int
+    features: FeatureSet
+    scores: dict
+    layers: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def observed(self) -> np.ndarray:
+        return self.features.observed
+
+    @property
+    def aux(self) -> dict:
+        return self.features.aux
+
+    @property
+    def detections(self) -> dict:
+        """The crater and rock detections (image coordinates) behind f4 / f5."""
+        return {"craters": list(self.features.craters), "rocks": list(self.features.rocks)}
+
+
+class OnboardPipeline:
+    """Features -> three engines -> decision fusion, for one frame at a time.
+
+    Parameters
+    ----------
+    fuzzy : FuzzyEngine
+    bayes : TieredBayes
+    evidential : EvidentialEngine
+    learned : {tier: LearnedFusion}, optional
+        Per-tier stacking; a tier without one falls back to ``avg``.
+    weights : {engine: float}, optional
+        Eq. 18 weights (default 1/3 each).
+    """
+
+    def __init__(self, *, fuzzy, bayes, evidential, learned: Mapping | None = None,
+                 weights: Mapping | None = None):
+        self.fuzzy = fuzzy
+        self.bayes = bayes
+        self.evidential = evidential
+        self.learned = {int(k): v for k, v in (learned or {}).items()}
+        self.weights = dict(weights) if weights else None
+
+    # construction ----------------------------------------------------------------------
+    @classmethod
+    def default(cls, bayes=None) -> OnboardPipeline:
+        """Untrained engines (default fuzzy tables; an empty Bayes unless given one)."""
+        fuzzy = FuzzyEngine()
+        return cls(fuzzy=fuzzy, bayes=bayes or TieredBayes(),
+                   evidential=EvidentialEngine(fuzzy=fuzzy))
+
+    @classmethod
+    def from_model(cls, model: Mapping) -> OnboardPipeline:
+        """The pipeline of a model dict (:func:`~landsafe.fusion.model.load_model`)."""
+        check_model(model)
+        fuzzy = FuzzyEngine.from_dict(model["fuzzy"])
+        ev = model.get("evidential") or {}
+        evidential = EvidentialEngine(score=ev.get("score", "betp"),
+                                      reliability=ev.get("reliability"),
+                                      use_certainty=ev.get("use_certainty", True), fuzzy=fuzzy)
+        learned = {int(t): LearnedFusion.from_dict(d)
+                   for t, d in (model.get("learned") or {}).items()}
+        return cls(fuzzy=fuzzy, bayes=TieredBayes.from_dict(model["bayes"]),
+                   evidential=evidential, learned=learned, weights=model.get("weights"))
+
+    # stages ----------------------------------------------------------------------------
+    @staticmethod
+    def extract(observation, meta: Mapping, grid, lander=None) -> FeatureSet:
+        """The frame tier's Table 3 features (with aux layers, observed mask, detections).
+
+        ``lander`` (LanderSpec or its dict; the dataset's, the one its labels use)
+        sets the rock-height limit of f5 and the footprint margin of the hazard
+        maps f4 / f5; without one the default LanderSpec's.
+        """
+        return extract_features(observation, meta, grid, lander=LanderSpec.coerce(lander))
+
+    @staticmethod
+    def context(meta: Mapping, aux: Mapping, lander) -> dict:
+        """The engines' context: tier, lander, onboard meta and the auxiliary layers.
+
+        The layer names are those of ``FeatureSet.aux`` (``AUX_LAYERS``), which
+        the certainty rules read (:mod:`landsafe.fusion.certainty`).
+        """
+        return {"tier": int(meta["tier"]), "lander": LanderSpec.coerce(lander), "meta": meta,
+                "aux": dict(aux)}
+
+    def assess(self, features: Mapping, context: Mapping, observed: np.ndarray,
+               *, timings: dict | None = None) -> tuple[dict, dict]:
+        """All engine and fusion scores (NaN outside ``observed``) and extra layers."""
+        timings = {} if timings is None else timings
+
+        def masked(s):
+            return np.where(observed, np.asarray(s, float), np.nan)
+
+        scores, layers = {}, {}
+        t = time.perf_counter()
+        fl = self.fuzzy.assess_layers(features, context)
+        scores["fuzzy"] = masked(fl["score"])
+        timings["fuzzy"] = time.perf_counter() - t
+        layers.update({f"fuzzy_{k}": v for k, v in fl.items() if k != "score"})
+        t = time.perf_counter()
+        tier = int(context["tier"])
+        try:
+            scores["bayes"] = masked(self.bayes.model(tier).predict_safety(features))
+        except ConfigError:  # no Bayes model for this tier (nothing to train it on)
+            scores["bayes"] = np.full(observed.shape, np.nan)
+        timings["bayes"] = time.perf_counter() - t
+        t = time.perf_counter()
+        el = self.evidential.assess_layers(features, context)
+        scores["evidential"] = masked(el["score"])
+        timings["evidential"] = time.perf_counter() - t
+        layers["m_theta"] = np.asarray(el["m_theta"], float)
+        layers["conflict"] = np.asarray(el["conflict"], float)
+        t = time.perf_counter()
+        single = {e: scores[e] for e in ENGINES}
+        scores["min"] = decision_fusion(single, "min")                      # Eq. 16
+        scores["max"] = decision_fusion(single, "max")                      # Eq. 17
+        scores["avg"] = decision_fusion(single, "avg", self.weights)        # Eq. 18
+        model = self.learned.get(tier)
+        scores["learned"] = (decision_fusion(single, "learned", model=model) if model
+                             is not None else scores["avg"].copy())
+        timings["decision_fusion"] = time.perf_counter() - t
+        return {k: masked(v) for k, v in scores.items()}, layers
+
+    def sensor_scores(self, features: Mapping, context: Mapping) -> dict:
+        """The evidential score from each active sensor alone (for sensor agreement)."""
+        meta = dict(context.get("meta") or {})
+        tier_sensors = TIER_SENSORS[int(context["tier"])]
+        active = [s for s in meta.get("active", tier_sensors) if s in tier_sensors]
+        out = {}
+        if len(active) < 2:
+            return out
+        for s in active:
+            ctx = dict(context)
+            ctx["meta"] = {**meta, "active": [s]}
+            out[s] = np.asarray(self.evidential.assess(features, ctx), float)
+        return out
+
+    def run(self, observation, meta: Mapping, grid, lander=None) -> PipelineOutput:
+        """The whole onboard chain for one frame (features timed as ``features``)."""
+        t = time.perf_counter()
+        fs = self.extract(observation, meta, grid, lander)
+        timings = {"features": time.perf_counter() - t}
+        ctx = self.context(meta, fs.aux, lander)
+        scores, layers = self.assess(fs, ctx, fs.observed, timings=timings)
+        timings["total"] = sum(timings.values())
+        return PipelineOutput(int(meta["tier"]), fs, scores, layers, timings)

@@ -1,0 +1,1 @@
+"""Experiment-wing tests (train, evaluate, metrics, report); helpers: _evaluation_helpers.py."""

@@ -1,0 +1,125 @@
+"""extract_features on analytic frames: Table 3 subsets, NaN semantics, plane features."""
+
+import numpy as np
+import pytest
+from _features_helpers import analytic_frame
+
+from landsafe.fusion import FEATURES_BY_TIER, extract_features
+from landsafe.fusion.features import ALL_FEATURES, AUX_LAYERS, FeatureSet
+from landsafe.terrain import SafetyGrid
+from landsafe.terrain.config import ConfigError
+from landsafe.terrain.frames import nadir_pose
+
+SLOPE = 9.0
+PLANE = (np.tan(np.radians(SLOPE)), 0.0, 1.0)  # rises toward +x (east)
+POSE = nadir_pose([0.0, 0.0, 201.0], yaw=0.25, tilt=(0.02, 0.01))
+# 64 x 0.75 m = 48 m: wider than the camera footprint (2 * 200 m * tan 5 deg = 35 m)
+GRID = SafetyGrid(x0=-24.0, y0=-24.0, cell=0.75, nx=64, ny=64)
+
+
+@pytest.fixture(scope="module")
+def tier3():
+    obs, meta, _ = analytic_frame(POSE, PLANE)
+    return obs, meta, extract_features(obs, meta, GRID)
+
+
+def test_table3_subsets_exactly():
+    assert FEATURES_BY_TIER == {
+        1: ("height", "radar_slope"),
+        2: ("height", "radar_slope", "craters", "camera_roughness"),
+        3: ("height", "radar_slope", "rocks", "camera_roughness", "lidar_roughness",
+            "lidar_slope"),
+    }
+    for tier, active in ((1, ("radar",)), (2, ("radar", "camera")),
+                         (3, ("radar", "camera", "lidar"))):
+        obs, meta, _ = analytic_frame(POSE, PLANE, tier=tier, active=active)
+        fs = extract_features(obs, meta, GRID)
+        assert tuple(fs) == FEATURES_BY_TIER[tier]
+        assert all(v.shape == GRID.shape and v.dtype == np.float64 for v in fs.values())
+
+
+def test_result_is_a_mapping_with_aux_layers(tier3):
+    _, _, fs = tier3
+    assert isinstance(fs, FeatureSet)
+    d = dict(fs)
+    assert set(d) == set(FEATURES_BY_TIER[3]) and d["height"] is fs.features["height"]
+    assert set(fs.aux) == set(AUX_LAYERS)
+    assert fs.stack().shape == (64, 64, 6)
+    assert fs.observed.dtype == bool and fs.observed.any()
+
+
+def test_plane_features_recover_the_slope(tier3):
+    _, _, fs = tier3
+    for name in ("radar_slope", "lidar_slope"):
+        v = fs[name][np.isfinite(fs[name])]
+        assert v.size > 100
+        assert np.degrees(np.abs(v - np.radians(SLOPE))).max() < 0.1, name
+    assert np.nanmax(fs["lidar_roughness"]) < 0.01  # a plane is smooth
+    # f1: height above the mean of the radar points, along +x on this plane
+    xc, _ = GRID.centers()
+    h = fs["height"]
+    ok = np.isfinite(h)
+    fit = np.polyfit(xc[ok], h[ok], 1)
+    assert fit[0] == pytest.approx(PLANE[0], rel=0.02)
+    assert fs["rocks"][fs.observed_by["camera"]].max() == 0  # no shadows, no rocks
+    # incidence from the plane normal vs the rays: about the slope near nadir
+    inc = fs.aux["incidence_angle"]
+    assert np.nanmin(np.degrees(inc)) < SLOPE + 3 and np.nanmax(np.degrees(inc)) < 45
+
+
+def test_unobserved_cells_are_nan_never_zero(tier3):
+    _, _, fs = tier3
+    cam = fs.observed_by["camera"]
+    assert cam.any() and not cam.all()  # the grid is wider than the camera footprint
+    for name in ("camera_roughness", "rocks"):
+        assert np.all(np.isnan(fs[name][~cam]))
+        assert np.all(np.isfinite(fs[name][cam]))
+    assert np.all(fs.aux["observed_camera"][~cam] == 0)
+    assert np.all(np.isnan(fs.aux["camera_intensity"][~cam]))
+
+
+@pytest.mark.parametrize("sensor", ["radar", "camera", "lidar"])
+def test_inactive_or_failed_sensor_gives_nan(sensor):
+    obs, meta, _ = analytic_frame(POSE, PLANE)
+    want = ALL_FEATURES
+    from landsafe.fusion.features import FEATURE_SENSOR
+
+    mine = [f for f in want if FEATURE_SENSOR[f] == sensor]
+    others = [f for f in want if FEATURE_SENSOR[f] != sensor and f != "craters"]
+    # inactive: the data are still there, but the meta says the sensor is off
+    meta_off = {**meta, "active": [s for s in meta["active"] if s != sensor]}
+    fs = extract_features(obs, meta_off, GRID, features=want)
+    for f in mine:
+        assert np.all(np.isnan(fs[f])), f
+    for f in others:
+        assert np.isfinite(fs[f]).any(), f
+    assert not fs.observed_by[sensor].any()
+    # failed: active but no valid return
+    key = {"radar": "radar_range", "camera": "camera", "lidar": "lidar_range"}[sensor]
+    broken = {**obs, key: np.full_like(obs[key], np.nan)}
+    fs = extract_features(broken, meta, GRID, features=want)
+    for f in mine:
+        assert np.all(np.isnan(fs[f])), f
+
+
+class _NoTruth(dict):
+    @property
+    def truth(self):
+        raise AssertionError("onboard code read observation.truth")
+
+
+def test_never_reads_truth():
+    obs, meta, _ = analytic_frame(POSE, PLANE)
+    meta = {**meta, "truth": {"pose": "must not be used"}}
+    fs = extract_features(_NoTruth(obs), meta, GRID)
+    assert np.isfinite(fs["lidar_slope"]).any()
+
+
+def test_bad_meta_and_feature_names_raise():
+    obs, meta, _ = analytic_frame(POSE, PLANE)
+    with pytest.raises(ConfigError, match="tier"):
+        extract_features(obs, {**meta, "tier": 4}, GRID)
+    with pytest.raises(ConfigError, match="features"):
+        extract_features(obs, meta, GRID, features=("slope",))
+    with pytest.raises(ConfigError, match="active"):
+        extract_features(obs, {k: v for k, v in meta.items() if k != "active"}, GRID)

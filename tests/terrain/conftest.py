@@ -1,0 +1,1 @@
+"""Terrain and kernel tests: hand-built terrains, analytic geometry, frames, file I/O."""
