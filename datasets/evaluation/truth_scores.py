@@ -34,25 +34,12 @@ from scipy.optimize import linear_sum_assignment
 
 from landsafe.terrain.frames import focal_length_px, pixel_directions, project_points, rays_world
 
-__all__ = ["registration_error", "grid_geometry", "project_catalogue", "score_craters",
+__all__ = ["registration_error", "project_catalogue", "score_craters",
            "score_rocks", "score_detectors", "merge_detector_scores",
            "summarise_detector_scores"]
 
 
 # --------------------------------------------------------------------------- registration
-def grid_geometry(grid) -> tuple[float, float, float, int, int]:
-    """``(x0, y0, cell, nx, ny)`` of a grid stored as a dict (or any object with them).
-
-    Code that holds a :class:`landsafe.terrain.grid.SafetyGrid` reads its
-    attributes (``grid.cell``, ``grid.extent``) instead.
-    """
-    if isinstance(grid, Mapping):
-        x0, y0, cell, nx, ny = (grid[k] for k in ("x0", "y0", "cell", "nx", "ny"))
-    else:
-        x0, y0, cell, nx, ny = grid.x0, grid.y0, grid.cell, grid.nx, grid.ny
-    return float(x0), float(y0), float(cell), int(nx), int(ny)
-
-
 def _truth_points(truth, sensor):
     if not isinstance(truth, Mapping):
         return None

@@ -73,14 +73,3 @@ def test_registration_error_zero_with_true_pose_and_equals_the_pose_offset():
     for v in err.values():
         assert v["median_m"] == pytest.approx(5.0, abs=1e-6)
         assert v["p95_m"] == pytest.approx(5.0, abs=1e-6)
-
-
-def test_grid_geometry_from_dict_and_object():
-    d = {"x0": -8.0, "y0": 4.0, "cell": 2.0, "nx": 3, "ny": 5}
-    assert truth_scores.grid_geometry(d) == (-8.0, 4.0, 2.0, 3, 5)
-
-    class G:
-        def __init__(self):
-            self.__dict__.update(d)
-
-    assert truth_scores.grid_geometry(G()) == (-8.0, 4.0, 2.0, 3, 5)
