@@ -25,7 +25,7 @@ from landsafe.datasets.seeds import (
     frame_stream,
     terrain_stream,
 )
-from landsafe.render.descent import Descent
+from landsafe.render.descent import DescentSpec
 
 __all__ = ["SampleTask", "plan_samples", "shard_tasks", "frame_schedule", "default_schedule",
            "terrain_split"]
@@ -140,12 +140,11 @@ def frame_schedule(recipe: Recipe) -> list[tuple[float, int]]:
 def default_schedule(recipe: Recipe) -> list[tuple[float, int]]:
     """(altitude_m, tier) of the frames of the recipe's trajectory (no explicit schedule).
 
-    The frame times and altitudes of the default trajectory are methods of
-    :class:`landsafe.render.Descent`, not of its spec, so a whole descent
-    (seed 0: the altitudes do not depend on the seed) is built to read them.
+    From the descent spec's altitude law alone; no trajectory is built.
     """
-    descent = Descent(descent_params(recipe), rig=sensor_rig(recipe), seed=0)
-    return [(float(f.altitude), int(f.tier)) for f in descent.frames]
+    spec = DescentSpec.from_mapping(descent_params(recipe))
+    rig = sensor_rig(recipe)
+    return [(a, rig.tier(a)) for a in spec.planned_altitudes()]
 
 
 def plan_samples(recipe: Recipe) -> list[SampleTask]:

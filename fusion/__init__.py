@@ -29,6 +29,11 @@ _EXPORTS = {
     # decision fusion (section 5)
     "decision_fusion": "landsafe.fusion.decision",
     "LearnedFusion": "landsafe.fusion.decision",
+    # the whole onboard chain and its model file
+    "OnboardPipeline": "landsafe.fusion.pipeline",
+    "PipelineOutput": "landsafe.fusion.pipeline",
+    "load_model": "landsafe.fusion.model",
+    "FeatureSet": "landsafe.fusion.features",
 }
 
 __all__ = sorted(_EXPORTS)

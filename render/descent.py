@@ -100,6 +100,53 @@ class DescentSpec:
                     f"[0, start_altitude = {self.start_altitude}]"
                 )
 
+    # -- the altitude law: parachute at constant speed, then constant powered deceleration
+    @property
+    def powered_start_time(self) -> float:
+        """Time (s) at which the powered phase starts."""
+        return (self.start_altitude - self.powered_altitude) / self.parachute_speed
+
+    @property
+    def deceleration(self) -> float:
+        """Powered-phase deceleration, m/s^2 (parachute speed to touchdown speed)."""
+        return (self.parachute_speed**2 - self.touchdown_speed**2) / (2.0 * self.powered_altitude)
+
+    @property
+    def touchdown_time(self) -> float:
+        return self.powered_start_time + (self.parachute_speed - self.touchdown_speed) \
+            / self.deceleration
+
+    def altitude(self, t):
+        """Altitude above ground at time ``t`` (s), metres."""
+        t = np.asarray(t, dtype=float)
+        t1 = self.powered_start_time
+        tau = np.clip(t - t1, 0.0, self.touchdown_time - t1)
+        para = self.start_altitude - self.parachute_speed * np.minimum(t, t1)
+        powered = (self.powered_altitude - self.parachute_speed * tau
+                   + 0.5 * self.deceleration * tau**2)
+        return np.where(t <= t1, para, powered)
+
+    def time_at(self, altitude: float) -> float:
+        """Inverse of :meth:`altitude`."""
+        if altitude >= self.powered_altitude:
+            return (self.start_altitude - altitude) / self.parachute_speed
+        a, v = self.deceleration, self.parachute_speed
+        # powered_altitude - v tau + a tau^2 / 2 = altitude, smaller root
+        disc = max(v * v - 2.0 * a * (self.powered_altitude - altitude), 0.0)
+        return self.powered_start_time + (v - math.sqrt(disc)) / a
+
+    def frame_times(self) -> np.ndarray:
+        """Times (s) of the frames: at ``frame_altitudes``, else every ``frame_interval_s``."""
+        if self.frame_altitudes:
+            return np.array([self.time_at(a) for a in self.frame_altitudes])
+        t_end = self.time_at(self.end_altitude)
+        times = np.arange(0.0, t_end, self.frame_interval_s)
+        return np.append(times, t_end) if t_end - times[-1] > 1e-6 else times
+
+    def planned_altitudes(self) -> list[float]:
+        """Altitude (m) of every frame, as the descent's frames will have them."""
+        return [float(self.altitude(float(t))) for t in self.frame_times()]
+
     def to_dict(self) -> dict:
         d = to_mapping(self)
         d["frame_altitudes"] = list(self.frame_altitudes)
@@ -247,41 +294,26 @@ class Descent:
         self._init_motion(rng)
         self.frames = self._make_frames(np.random.default_rng(nav_ss))
 
-    # -- altitude schedule ------------------------------------------------
+    # -- altitude schedule (the spec's law) --------------------------------
     @property
     def powered_start_time(self) -> float:
-        s = self.spec
-        return (s.start_altitude - s.powered_altitude) / s.parachute_speed
+        return self.spec.powered_start_time
 
     @property
     def deceleration(self) -> float:
-        s = self.spec
-        return (s.parachute_speed**2 - s.touchdown_speed**2) / (2.0 * s.powered_altitude)
+        return self.spec.deceleration
 
     @property
     def touchdown_time(self) -> float:
-        s = self.spec
-        return self.powered_start_time + (s.parachute_speed - s.touchdown_speed) / self.deceleration
+        return self.spec.touchdown_time
 
     def altitude(self, t):
         """Altitude above ground at time ``t`` (s), metres."""
-        s = self.spec
-        t = np.asarray(t, dtype=float)
-        t1 = self.powered_start_time
-        tau = np.clip(t - t1, 0.0, self.touchdown_time - t1)
-        para = s.start_altitude - s.parachute_speed * np.minimum(t, t1)
-        powered = s.powered_altitude - s.parachute_speed * tau + 0.5 * self.deceleration * tau**2
-        return np.where(t <= t1, para, powered)
+        return self.spec.altitude(t)
 
     def time_at(self, altitude: float) -> float:
         """Inverse of :meth:`altitude`."""
-        s = self.spec
-        if altitude >= s.powered_altitude:
-            return (s.start_altitude - altitude) / s.parachute_speed
-        a, v = self.deceleration, s.parachute_speed
-        # powered_altitude - v tau + a tau^2 / 2 = altitude, smaller root
-        disc = max(v * v - 2.0 * a * (s.powered_altitude - altitude), 0.0)
-        return self.powered_start_time + (v - math.sqrt(disc)) / a
+        return self.spec.time_at(altitude)
 
     # -- lateral and attitude motion ----------------------------------------
     def _init_motion(self, rng):
@@ -333,12 +365,7 @@ class Descent:
 
     # -- frames -------------------------------------------------------------
     def frame_times(self) -> np.ndarray:
-        s = self.spec
-        if s.frame_altitudes:
-            return np.array([self.time_at(a) for a in s.frame_altitudes])
-        t_end = self.time_at(s.end_altitude)
-        times = np.arange(0.0, t_end, s.frame_interval_s)
-        return np.append(times, t_end) if t_end - times[-1] > 1e-6 else times
+        return self.spec.frame_times()
 
     def _make_frames(self, nav_rng) -> list[Frame]:
         s = self.spec

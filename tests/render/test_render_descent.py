@@ -160,3 +160,14 @@ def test_descent_spec_toml_and_random_sun():
         random_sun(0, elevation_deg=(-5, 30))
     with pytest.raises(ConfigError, match="elevation_deg"):
         random_sun(0, elevation_deg=(10, 95))
+
+
+@pytest.mark.parametrize("overrides", [{}, {"frame_altitudes": [9000.0, 2500.0, 400.0]},
+                                       {"powered_altitude": 900.0, "frame_interval_s": 7.0}])
+def test_planned_altitudes_are_the_frames_altitudes(overrides):
+    """Planning reads the spec's altitude law; the frames of any seed have those altitudes."""
+    spec = DescentSpec.from_mapping(overrides)
+    planned = spec.planned_altitudes()
+    for seed in (0, 5):
+        assert [f.altitude for f in Descent(spec, seed=seed).frames] == planned
+    assert planned == sorted(planned, reverse=True) and planned[-1] >= 0.0
