@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from landsafe.terrain import exr
+from landsafe.terrain.exr import read_exr
 from landsafe.terrain.fileio import atomic_path, atomic_write_text
 
 __all__ = ["write_exr", "read_exr", "write_frame", "preview_png"]
@@ -35,8 +36,6 @@ def write_exr(path, channels: dict[str, np.ndarray]) -> None:
     with atomic_path(path, suffix=".exr") as tmp:
         exr.write_exr(tmp, channels)
 
-
-read_exr = exr.read_exr
 
 
 def _stretch(a, lo=1.0, hi=99.5, gamma=1.0):

@@ -30,20 +30,20 @@ ONBOARD_ARRAYS = ("camera", "camera_counts", "lidar_range", "lidar_intensity", "
 
 @dataclass(frozen=True, slots=True)
 class OnboardObservation:
-    """A stored frame's onboard view: what the spacecraft measured, nothing true.
+    """A frame's onboard view (rendered or stored): what the spacecraft measured, nothing true.
 
     The fields are those of :class:`Observation` that onboard code may read
-    (:data:`ONBOARD_ARRAYS`) plus ``meta``: ``camera``, ``lidar_range``, ``lidar_intensity``,
-    ``radar_range`` float32 arrays (NaN = invalid / inactive),
+    (:data:`ONBOARD_ARRAYS`) plus ``meta``: ``camera``, ``lidar_range``,
+    ``lidar_intensity``, ``radar_range`` float32 arrays (NaN = invalid / inactive),
     ``camera_counts`` uint16 or None, ``radar_waveform`` (rows, cols, n_bins)
     and ``radar_window_start`` or None, ``meta`` the onboard-safe frame
     metadata (``meta.json["onboard"]``).
 
     There is no ``truth`` attribute and no reference back to the sample or
     its folder (frozen, slotted: none can be attached), so fusion code handed
-    this object cannot reach the truth layers. Evaluation code reads truth
-    from ``Sample.truth``; :meth:`Observation.onboard` gives this view of a
-    freshly rendered frame.
+    this object cannot reach the truth layers. :meth:`Observation.onboard`
+    gives this view of a freshly rendered frame, ``Sample.observation`` of a
+    stored one; evaluation code reads truth from ``Sample.truth``.
     """
 
     camera: np.ndarray
