@@ -18,7 +18,12 @@ __all__ = [
     "FEATURES_BY_TIER",
     "ALL_FEATURES",
     "FEATURE_SENSOR",
+    "FEATURE_SETS",
+    "DEFAULT_FEATURE_SET",
+    "FEATURE_CAUSE",
+    "CAUSES",
     "check_tier",
+    "check_feature_set",
 ]
 
 #: Altitude tiers, and the same as the string keys that results files use.
@@ -50,7 +55,56 @@ ALL_FEATURES: tuple[str, ...] = ("height", "radar_slope", "camera_roughness", "c
 FEATURE_SENSOR: dict[str, str] = {
     "height": "radar", "radar_slope": "radar", "camera_roughness": "camera",
     "craters": "camera", "rocks": "camera", "lidar_slope": "lidar", "lidar_roughness": "lidar",
+    # the landsafe set's additions
+    "rock_height": "camera", "texture_gradient": "camera", "texture_spread": "camera",
+    "shadow_fraction": "camera", "lidar_fp_slope": "lidar", "lidar_fp_roughness": "lidar",
 }
+
+
+#: The four ways a landing footprint fails (ground truth, :mod:`landsafe.terrain.truth`).
+CAUSES: tuple[str, ...] = ("slope", "roughness", "rock", "crater")
+
+#: Features beyond Table 3 (the ``landsafe`` set), measured at the scale of one
+#: landing footprint or as scale-free camera texture (units in
+#: :mod:`landsafe.fusion.features`).
+_LANDSAFE_FEATURES: dict[int, tuple[str, ...]] = {
+    # Tier 1: the radar alone; nothing resolves a footprint, so the relief at the
+    # beam baseline is the evidence (Table 3 as printed).
+    1: ("height", "radar_slope"),
+    # Tier 2: camera texture (a rock field is visible as texture before single rocks
+    # are), detected craters and rocks by the footprint rule; the radar slope is the
+    # only slope evidence at this altitude.
+    2: ("radar_slope", "craters", "rock_height", "texture_gradient", "texture_spread",
+        "shadow_fraction"),
+    # Tier 3: rocks by the footprint rule, texture, craters, and the lidar's slope
+    # and roughness over the points inside one footprint; the radar is the
+    # altimeter and ground plane only.
+    3: ("craters", "rock_height", "texture_gradient", "texture_spread", "shadow_fraction",
+        "lidar_fp_slope", "lidar_fp_roughness"),
+}
+
+#: Named feature sets per tier: ``paper`` is Table 3 exactly as printed,
+#: ``landsafe`` (the default) the footprint-scale set.
+FEATURE_SETS: dict[str, dict[int, tuple[str, ...]]] = {
+    "paper": FEATURES_BY_TIER,
+    "landsafe": _LANDSAFE_FEATURES,
+}
+DEFAULT_FEATURE_SET = "landsafe"
+
+#: The hazard cause each feature is evidence of (the veto groups features by it).
+FEATURE_CAUSE: dict[str, str] = {
+    "height": "slope", "radar_slope": "slope", "camera_roughness": "roughness",
+    "craters": "crater", "rocks": "rock", "lidar_slope": "slope", "lidar_roughness": "roughness",
+    "rock_height": "rock", "texture_gradient": "rock", "texture_spread": "rock",
+    "shadow_fraction": "rock", "lidar_fp_slope": "slope", "lidar_fp_roughness": "roughness",
+}
+
+
+def check_feature_set(name, what: str = "feature set") -> str:
+    """``name`` if it names a feature set; a ConfigError listing them otherwise."""
+    if name not in FEATURE_SETS:
+        raise ConfigError(f"{what} = {name!r}: expected one of {', '.join(FEATURE_SETS)}")
+    return name
 
 
 def check_tier(tier, what: str = "tier") -> int:
