@@ -205,7 +205,7 @@ def bench_ray_rate() -> dict:
     mi = fs.mi
     out = {}
     for n in (100, 256):
-        o, d = rays_world(pose, pixel_directions((n, n), rig.lidar.fov_deg))
+        o, d = rays_world(pose, pixel_directions((n, n), rig.lidar.ray_fov_deg))
         d = d.reshape(-1, 3)
         # a scan order that is not coherent (interleaved rows), as rays often arrive
         perm = np.random.default_rng(0).permutation(len(d))

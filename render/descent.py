@@ -420,10 +420,7 @@ class Descent:
 
 def sensor_meta(rig: SensorRig, name: str) -> dict:
     """Onboard-safe description of one sensor (JSON-able)."""
-    spec = rig.spec(name)
-    d = spec.to_dict()
-    d["ifov_rad"] = spec.ifov_rad
-    return d
+    return rig.spec(name).meta()
 
 
 def frame_meta(frame: Frame, rig: SensorRig, sun) -> dict:

@@ -104,7 +104,7 @@ def sensor_footprints(terrain, pose, rig, active) -> tuple[list[Footprint], floa
         pts_all = []
         for name in active:
             spec = rig.spec(name)
-            dirs = _border_directions(spec.shape, spec.fov_deg)
+            dirs = _border_directions(spec.shape, spec.ray_fov_deg)
             pts = np.concatenate([_cut_plane(pose, dirs, zlo), _cut_plane(pose, dirs, zhi)])
             boxes[name] = (pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max())
             pts_all.append(pts)

@@ -1,6 +1,7 @@
 """Scanning lidar: time-of-flight range and return intensity per scan ray.
 
-Each scan ray (``pixel_directions(shape, fov_deg)`` on the true pose) is cast
+Each scan ray (``pixel_directions(shape, ray_fov_deg)`` on the true pose: the
+7.2 deg scan by default, :class:`~landsafe.render.sensors.LidarSpec`) is cast
 with :meth:`FrameScene.cast` (one ``ray_intersect`` kernel on a 64-byte-aligned
 batch in the cached Morton order of the scan grid): the true range is the
 distance along the ray (time of flight x c / 2). Measurement model:
@@ -55,7 +56,7 @@ def render_lidar(frame_scene, pose, spec, *, rng=None) -> dict:
     """
     shape = spec.shape
     pose = np.asarray(pose, dtype=float)
-    d_sensor, order = scan_grid(shape, float(spec.fov_deg))
+    d_sensor, order = scan_grid(shape, float(spec.ray_fov_deg))
     o, d = pose[:3, 3], d_sensor @ pose[:3, :3].T
     hits = frame_scene.cast(o, d, order=order)
     r_true = hits.t

@@ -20,9 +20,17 @@ is kept where it has a physical reading that does not contradict the rest:
 * radar: 4.4 m at 1 km is the *beam width* (4.4 mrad full width) of each of
   the 10 x 10 beams, which are spaced 2.4 deg apart (a phased array of narrow
   beams, not a contiguous image);
-* lidar: 1.25 mrad is the *beam divergence* of each scan spot (recorded and
-  used for the spot footprint in the metadata; the scan grid pitch is 11.5
-  mrad);
+* lidar: 1.25 mrad per pixel over the 100 x 100 image is a **7.2 deg scan**
+  (``scan_fov_deg``; 100 x 1.25 mrad = 7.16 deg), pointed within the 66 deg
+  *field of regard* (``fov_deg``). DESIGN.md first read the 66 deg as a
+  snapshot (11.5 mrad pitch, 2-10 m point spacing in tier 3: the lidar could
+  not see a 4 m landing footprint). The paper's text says the lidar has
+  "very high resolution" and is there to detect rocks at low altitude, which
+  only the scan reading gives (0.19 m at 150 m, 1.0 m at 800 m). The scan is
+  centred on the boresight (``pointing = "boresight"``), where the safety
+  grid is. ``scan_fov_deg = 0`` restores the 66 deg snapshot reading, whose
+  1.25 mrad is then the per-spot beam divergence only (``beam_divergence_mrad``
+  is recorded in both readings);
 * camera: 25 mm at 10 m is recorded as ``table_resolution_m_at_10m`` and not
   used (it would be a 15-pixel blur).
 
@@ -84,9 +92,14 @@ class _Sensor:
         _check_range(self.name, self.range_min, self.range_max)
 
     @property
+    def ray_fov_deg(self) -> float:
+        """Full angle the pixel rays span across the columns, degrees (``fov_deg``)."""
+        return self.fov_deg
+
+    @property
     def ifov_rad(self) -> float:
         """Pixel (beam, scan) pitch at the centre of the image, radians (from FOV and size)."""
-        return _centre_pitch(self.fov_deg, self.shape[1])
+        return _centre_pitch(self.ray_fov_deg, self.shape[1])
 
     def gsd(self, range_m: float) -> float:
         """Ground sample distance at ``range_m`` (m): the scale to mesh at."""
@@ -95,6 +108,16 @@ class _Sensor:
     def to_dict(self) -> dict:
         d = to_mapping(self)
         d["shape"] = list(self.shape)
+        return d
+
+    def meta(self) -> dict:
+        """Onboard description of the rays as rendered (JSON-able).
+
+        The config fields plus ``ifov_rad``; ``fov_deg`` and ``shape`` give the
+        pixel rays ``pixel_directions(shape, fov_deg)`` in the sensor frame.
+        """
+        d = self.to_dict()
+        d["ifov_rad"] = self.ifov_rad
         return d
 
 
@@ -188,6 +211,14 @@ class CameraSpec(_Sensor):
 class LidarSpec(_Sensor):
     """Scanning lidar (Table 1, third column).
 
+    The ``shape`` scan points span ``scan_fov_deg`` (default 7.2 deg: Table
+    1's 1.25 mrad per pixel over 100 pixels), centred on the boresight inside
+    the ``fov_deg`` (66 deg) field of regard; ``scan_fov_deg = 0`` is the
+    snapshot reading, the points spanning the whole ``fov_deg`` (module
+    docstring: why the scan reading is the default). :attr:`ray_fov_deg` is
+    the angle the points span; :meth:`meta` reports it as ``fov_deg`` (the
+    rays as rendered) beside ``field_of_regard_deg`` and ``scan_fov_deg``.
+
     Range = time of flight x c / 2 along each scan ray, with Gaussian range
     noise ``range_sigma_m``; a return is detected with probability
     ``1 - exp(-snr / snr_threshold)`` where ``snr = snr_at_1km * (albedo /
@@ -198,7 +229,12 @@ class LidarSpec(_Sensor):
 
     range_min: float = field(default=0.5, metadata=bounds(0.0, 1e6, doc="m"))
     range_max: float = field(default=1500.0, metadata=bounds(0.0, 1e6, doc="m"))
-    fov_deg: float = field(default=66.0, metadata=bounds(0.01, 170.0))
+    fov_deg: float = field(default=66.0, metadata=bounds(0.01, 170.0, doc="field of regard"))
+    scan_fov_deg: float | None = field(
+        default=7.2, metadata=bounds(0.0, 170.0, doc="angle the scan spans; 0 = fov_deg snapshot")
+    )
+    pointing: str = field(default="boresight", metadata=choices(
+        "boresight", doc="scan centre: the boresight, where the safety grid is"))
     shape: tuple[int, int] = (100, 100)
     beam_divergence_mrad: float = field(default=1.25, metadata=bounds(0.0, 1000.0))
     range_sigma_m: float = field(default=0.02, metadata=bounds(0.0, 100.0))
@@ -208,6 +244,38 @@ class LidarSpec(_Sensor):
     noise: bool = True
 
     name = "lidar"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.scan_fov_deg and self.scan_fov_deg > self.fov_deg:
+            raise ConfigError(
+                f"lidar.scan_fov_deg = {self.scan_fov_deg!r}: expected <= the field of regard "
+                f"lidar.fov_deg = {self.fov_deg!r} (0 = snapshot over fov_deg)"
+            )
+
+    @property
+    def ray_fov_deg(self) -> float:
+        """Angle the scan points span across the columns, degrees."""
+        return float(self.scan_fov_deg) if self.scan_fov_deg else self.fov_deg
+
+    def to_dict(self) -> dict:
+        d = super().to_dict()
+        d["scan_fov_deg"] = float(self.scan_fov_deg or 0.0)
+        return d
+
+    def meta(self) -> dict:
+        """Onboard description of the scan as rendered.
+
+        ``fov_deg`` = the angle the points span (the scan, 7.2 deg by
+        default), ``field_of_regard_deg`` = the configured ``fov_deg`` (66),
+        ``scan_fov_deg`` as configured (0 = snapshot), ``pointing``, plus
+        ``shape`` and ``ifov_rad``: ``pixel_directions(shape, fov_deg)`` on
+        the pose are the scan rays.
+        """
+        d = super().meta()
+        d["field_of_regard_deg"] = self.fov_deg
+        d["fov_deg"] = self.ray_fov_deg
+        return d
 
 
 @dataclass(frozen=True)

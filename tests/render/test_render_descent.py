@@ -21,10 +21,12 @@ def test_rig_defaults_are_table_1():
     assert rig.lidar.shape == (100, 100)
     assert rig.radar.beamwidth_rad * 1000.0 == pytest.approx(4.4)  # 4.4 m at 1 km
     assert rig.lidar.beam_divergence_mrad == 1.25
-    # FOV and size win: the pixel pitch is derived, not Table 1's resolution row
-    d = pixel_directions(rig.lidar.shape, rig.lidar.fov_deg)
+    # the lidar is a 7.2 deg scan in the 66 deg field of regard: Table 1's 1.25 mrad pitch
+    assert rig.lidar.scan_fov_deg == 7.2 and rig.lidar.pointing == "boresight"
+    d = pixel_directions(rig.lidar.shape, rig.lidar.ray_fov_deg)
     pitch = math.acos(float(d[50, 50] @ d[50, 51]))
     assert pitch == pytest.approx(rig.lidar.ifov_rad, rel=1e-3)
+    assert pitch * 1000.0 == pytest.approx(1.25, rel=0.01)
     assert rig.camera.ifov_rad * 10.0 == pytest.approx(0.0017, rel=0.03)  # 1.7 mm at 10 m
     assert SensorRig.from_toml() == rig  # packaged TOML = defaults
 

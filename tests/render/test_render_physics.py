@@ -35,13 +35,13 @@ def plane_scene(request):
 def test_lidar_range_matches_ray_plane_distance(plane_scene):
     plane, pose, fs = plane_scene
     li = render_lidar(fs, pose, SMALL.lidar, rng=None)
-    o, d = rays_world(pose, pixel_directions(SMALL.lidar.shape, SMALL.lidar.fov_deg))
+    o, d = rays_world(pose, pixel_directions(SMALL.lidar.shape, SMALL.lidar.ray_fov_deg))
     truth = plane.ray_distance(o, d)
     assert np.isfinite(li["range"]).all()
     assert np.max(np.abs(li["range"] - truth)) < 1e-3
-    # range along the ray, not z-depth: corner rays are much longer than the depth
+    # range along the ray, not z-depth: corner rays (5 deg off axis) are metres longer
     depth = (truth[..., None] * d) @ pose[:3, 2]
-    assert np.max(np.abs(li["range"] - depth)) > 10.0
+    assert np.max(np.abs(li["range"] - depth)) > 1.0
 
 
 def test_noise_free_radar_range_matches_ray_plane_distance(plane_scene):
@@ -299,13 +299,13 @@ def test_new_frames_reuse_compiled_kernels(mi):
 
 
 def test_nested_patches_are_watertight():
-    """Coarse + fine patches (camera footprint nested in the lidar's) leave no gaps."""
+    """Coarse + fine patches (camera footprint in the 66 deg lidar snapshot) leave no gaps."""
     class Bumps(Plane):
         def height(self, x, y):
             return 1.0 + 0.6 * np.sin(np.asarray(x) / 0.9) * np.cos(np.asarray(y) / 1.3)
 
     terrain = Bumps()  # curved everywhere: the fine border is not on the coarse edges
-    rig = SensorRig.from_mapping({"camera": {"shape": [512, 512]}})
+    rig = SensorRig.from_mapping({"camera": {"shape": [512, 512]}, "lidar": {"scan_fov_deg": 0}})
     pose = nadir_pose([0.4, -0.3, 300.0], yaw=0.3)
     fs = build_scene(terrain, pose, rig, ("camera", "lidar"), vertex_budget=60_000)
     kinds = [p.kind for p in fs.mesh.patches]
@@ -332,4 +332,4 @@ def test_terrain_not_covering_the_view_is_a_clear_error():
             return np.where(np.abs(np.asarray(x)) < 50.0, 0.0, np.nan)
 
     with pytest.raises(LandsafeError, match="not finite over the sensors' window"):
-        build_scene(Island(), nadir_pose([0.0, 0.0, 500.0]), SMALL, ("lidar",))
+        build_scene(Island(), nadir_pose([0.0, 0.0, 1000.0]), SMALL, ("lidar",))  # 126 m scan

@@ -121,7 +121,7 @@ def test_lidar_range_agrees_with_mitransient_transient_peak():
     mi = fs.mi
     import mitransient  # noqa: F401  (registers its plugins; after set_variant)
 
-    dirs = pixel_directions(rig.lidar.shape, rig.lidar.fov_deg)
+    dirs = pixel_directions(rig.lidar.shape, rig.lidar.ray_fov_deg)
     for r, c in [(0, 0), (4, 3), (7, 6)]:
         z = dirs[r, c]
         x = np.cross([0.0, 1.0, 0.0], z)
