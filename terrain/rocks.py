@@ -27,6 +27,7 @@ __all__ = [
     "rocks_per_m2",
     "sample_rock_diameters",
     "sample_rocks",
+    "draw_rock_fields",
 ]
 
 
@@ -68,22 +69,53 @@ def sample_rock_diameters(n: int, k: float, d_min: float, d_max: float,
     return out[:n]
 
 
+def draw_rock_fields(spec, rng: np.random.Generator) -> list[dict]:
+    """The ``field_count`` drawn rock fields of a RockSpec: ``x, y, size`` (m), ``abundance``."""
+    n = int(spec.field_count)
+    if n == 0:
+        return []
+    half = 0.5 * spec.field_region_m
+    x, y = rng.uniform(-half, half, n), rng.uniform(-half, half, n)
+    size = rng.uniform(spec.field_size_min_m, spec.field_size_max_m, n)
+    k = rng.uniform(spec.field_abundance_min, spec.field_abundance_max, n)
+    return [{"x": float(x[i]), "y": float(y[i]), "size": float(size[i]),
+             "abundance": float(k[i])} for i in range(n)]
+
+
+def _field_rocks(rng, x0, y0, size, k, spec, n=None):
+    """Centres and diameters of the rocks of one square field (Poisson count unless ``n``)."""
+    if n is None:
+        n = int(rng.poisson(rocks_per_m2(k, spec.min_diameter_m, spec.max_diameter_m)
+                            * size * size))
+    half = 0.5 * size
+    x = x0 + rng.uniform(-half, half, n)
+    y = y0 + rng.uniform(-half, half, n)
+    return x, y, sample_rock_diameters(n, k, spec.min_diameter_m, spec.max_diameter_m, rng)
+
+
 def sample_rocks(spec, rng: np.random.Generator) -> dict:
     """Positions, diameters, heights and outlines of the rocks of a RockSpec.
 
-    Returns a dict of arrays ``x, y, diameter, height, rotation`` and a list
-    ``outline`` of tuples.
+    The main field first, then the drawn fields (:func:`draw_rock_fields`),
+    all from ``rng``; a spec without drawn fields makes exactly the rocks it
+    made before they existed.
+
+    Returns a dict of arrays ``x, y, diameter, height, rotation``, a list
+    ``outline`` of tuples and ``fields``: every field as ``x, y, size`` (m),
+    ``abundance`` (the main field first, when it has a size).
     """
-    area = spec.field_size_m ** 2
-    if spec.count is not None:
-        n = int(spec.count)
-    else:
-        n = int(rng.poisson(rocks_per_m2(spec.abundance, spec.min_diameter_m,
-                                         spec.max_diameter_m) * area))
-    half = 0.5 * spec.field_size_m
-    x = spec.field_x_m + rng.uniform(-half, half, n)
-    y = spec.field_y_m + rng.uniform(-half, half, n)
-    d = sample_rock_diameters(n, spec.abundance, spec.min_diameter_m, spec.max_diameter_m, rng)
+    main = {"x": float(spec.field_x_m), "y": float(spec.field_y_m),
+            "size": float(spec.field_size_m), "abundance": float(spec.abundance)}
+    x, y, d = _field_rocks(rng, main["x"], main["y"], main["size"], spec.abundance, spec,
+                           n=None if spec.count is None else int(spec.count))
+    fields = [main] if main["size"] > 0 else []
+    drawn = draw_rock_fields(spec, rng)
+    if drawn:
+        parts = [(x, y, d)] + [_field_rocks(rng, f["x"], f["y"], f["size"], f["abundance"], spec)
+                               for f in drawn]
+        x, y, d = (np.concatenate(a) for a in zip(*parts, strict=True))
+        fields += drawn
+    n = x.size
     burial = rng.uniform(spec.burial_min, spec.burial_max, n)
     height = (1.0 - burial) * d
     rotation = rng.uniform(0.0, 2.0 * np.pi, n)
@@ -93,4 +125,4 @@ def sample_rocks(spec, rng: np.random.Generator) -> dict:
     raw = rng.uniform(-spec.perturbation, spec.perturbation, (n, spec.facets_max)) + 1.0
     outline = [tuple(float(v) for v in raw[i, :facets[i]]) for i in range(n)]
     return {"x": x, "y": y, "diameter": d, "height": height, "rotation": rotation,
-            "outline": outline}
+            "outline": outline, "fields": fields}

@@ -32,8 +32,10 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
+from landsafe.terrain.rocks import rocks_per_m2
 
 __all__ = [
+    "MAX_ROCKS",
     "NoiseSpec",
     "HillsSpec",
     "RidgeSpec",
@@ -43,6 +45,10 @@ __all__ = [
     "load_spec",
     "default_spec_path",
 ]
+
+
+#: Most rocks a terrain's catalogue may be expected to hold (memory and build time).
+MAX_ROCKS = 200_000
 
 
 def _order(obj, lo: str, hi: str) -> None:
@@ -147,10 +153,23 @@ class RockSpec:
     Diameters follow the Golombek & Rapp (1997) model: the cumulative
     fractional area covered by rocks of diameter >= D is
     ``F_k(D) = k exp(-q D)``, ``q = 1.79 + 0.152 / k`` (``k = abundance``),
-    truncated to ``[min_diameter_m, max_diameter_m]``. Rocks lie in a square
-    rock field of side ``field_size_m`` centred on ``(field_x_m, field_y_m)``;
-    their number is the model's expectation over that area (Poisson) unless
-    ``count`` fixes it. Each rock is buried by a fraction of its diameter
+    truncated to ``[min_diameter_m, max_diameter_m]``.
+
+    Rock fields (squares, axis-aligned):
+
+    * the **main field** of side ``field_size_m`` centred on ``(field_x_m,
+      field_y_m)`` at abundance ``abundance`` (0 m = none); its number of
+      rocks is the model's expectation over the area (Poisson) unless
+      ``count`` fixes it;
+    * ``field_count`` **drawn fields**, from the terrain's rock stream (so
+      their place does not depend on any descent): centres uniform in the
+      square of side ``field_region_m`` centred on the origin, sides uniform
+      in ``[field_size_min_m, field_size_max_m]``, abundance uniform in
+      ``[field_abundance_min, field_abundance_max]``, Poisson counts.
+
+    Fields may overlap (their rocks add up). A spec whose expected rock count
+    (the largest drawn fields at the highest abundance) exceeds
+    :data:`MAX_ROCKS` is refused. Each rock is buried by a fraction of its diameter
     uniform in ``[burial_min, burial_max]`` (its height above the ground is
     ``(1 - burial) * D``), and its outline is a polygon of ``facets_min`` to
     ``facets_max`` vertices at radii perturbed by up to ``perturbation``.
@@ -163,7 +182,14 @@ class RockSpec:
     field_size_m: float = field(default=300.0, metadata=bounds(0.0, 1e5))
     field_x_m: float = field(default=0.0, metadata=bounds(-1e6, 1e6))
     field_y_m: float = field(default=0.0, metadata=bounds(-1e6, 1e6))
-    count: int | None = field(default=None, metadata=bounds(0, 2_000_000))
+    count: int | None = field(default=None, metadata=bounds(0, MAX_ROCKS))
+    field_count: int = field(default=0, metadata=bounds(0, 64, doc="drawn rock fields"))
+    field_region_m: float = field(default=2000.0, metadata=bounds(0.0, 1e6,
+                                  doc="side of the square (origin-centred) of drawn centres"))
+    field_size_min_m: float = field(default=100.0, metadata=bounds(1.0, 1e5))
+    field_size_max_m: float = field(default=300.0, metadata=bounds(1.0, 1e5))
+    field_abundance_min: float = field(default=0.05, metadata=bounds(0.005, 0.5))
+    field_abundance_max: float = field(default=0.2, metadata=bounds(0.005, 0.5))
     burial_min: float = field(default=0.5, metadata=bounds(0.0, 0.95))
     burial_max: float = field(default=0.7, metadata=bounds(0.0, 0.95))
     perturbation: float = field(default=0.15, metadata=bounds(0.0, 0.5))
@@ -175,6 +201,24 @@ class RockSpec:
         _order(self, "min_diameter_m", "max_diameter_m")
         _order(self, "burial_min", "burial_max")
         _order(self, "facets_min", "facets_max")
+        _order(self, "field_size_min_m", "field_size_max_m")
+        _order(self, "field_abundance_min", "field_abundance_max")
+        worst = self.max_expected_rocks()
+        if self.enabled and worst > MAX_ROCKS:
+            raise ConfigError(
+                f"rocks: up to {worst:,.0f} rocks expected (main field {self.field_size_m:g} m at "
+                f"k = {self.abundance:g}, {self.field_count} drawn fields up to "
+                f"{self.field_size_max_m:g} m at k <= {self.field_abundance_max:g}); expected at "
+                f"most {MAX_ROCKS:,}: make the fields smaller, fewer or less rocky")
+
+    def max_expected_rocks(self) -> float:
+        """Expected rock count with every drawn field at its largest and rockiest."""
+        d = (self.min_diameter_m, self.max_diameter_m)
+        main = (float(self.count) if self.count is not None
+                else rocks_per_m2(self.abundance, *d) * self.field_size_m ** 2)
+        drawn = (self.field_count * self.field_size_max_m ** 2
+                 * rocks_per_m2(self.field_abundance_max, *d)) if self.field_count else 0.0
+        return main + drawn
 
 
 @dataclass

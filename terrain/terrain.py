@@ -122,8 +122,11 @@ class Terrain(SurfaceBase):
             c["x"], c["y"], c["diameter"], c["depth"], c["rim_height"], strict=True))
         self.catalogue = Catalogue(craters=craters, hills=hills, ridges=ridges)
         self._build_tables()
+        #: Rock fields as drawn (``x, y, size`` m, ``abundance``; the main field first).
+        self.rock_fields: tuple[dict, ...] = ()
         if sp.rocks.enabled:
             rk = sample_rocks(sp.rocks, rngs["rocks"])
+            self.rock_fields = tuple(rk["fields"])
             g0 = self.ground_height(rk["x"], rk["y"]) if rk["x"].size else np.empty(0)
             rocks = tuple(
                 Rock(float(rk["x"][i]), float(rk["y"][i]), float(rk["diameter"][i]),
