@@ -15,7 +15,7 @@ from landsafe.terrain.fileio import atomic_write_text
 
 __all__ = ["render_card", "write_card"]
 
-_HAZARDS = ("slope", "rock", "crater", "roughness")
+_HAZARDS = ("slope", "roughness", "rock", "crater")
 #: What the card calls a renderer it knows (``module:Class`` -> words).
 _RENDERER_NAMES = {DEFAULT_RENDERER: "Mitsuba 3 (landsafe.render.render_frame)"}
 
@@ -44,15 +44,22 @@ def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
     safe: dict = defaultdict(float)
     hazard: dict = defaultdict(float)
     terrains: dict = defaultdict(set)
+    tier_terrains: dict = defaultdict(set)
+    hazard_terrains: dict = defaultdict(set)  # (split, tier, cause) -> terrains with such cells
     for x in lines:
         key = (x["split"], int(x["tier"]))
         count[key] += 1
         terrains[x["split"]].add(x["terrain"])
         n = int(x.get("n_cells", 0))
         cells[key] += n
+        if n:
+            tier_terrains[key].add(x["terrain"])
         safe[key] += n * float(x.get("safe_fraction", 0.0))
         for h in _HAZARDS:
-            hazard[key, h] += n * float(x.get(f"{h}_fraction", 0.0))
+            share = float(x.get(f"{h}_fraction", 0.0))
+            hazard[key, h] += n * share
+            if n and share > 0:
+                hazard_terrains[(*key, h)].add(x["terrain"])
 
     rows = []
     for s in SPLITS:
@@ -60,16 +67,23 @@ def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
                     + [str(sum(count[s, t] for t in tiers))])
     counts = _table(["split", "terrains"] + [f"tier {t}" for t in tiers] + ["samples"], rows)
 
-    brows = []
+    brows, absent = [], []
     for s in SPLITS:
         for t in tiers:
             n = cells[s, t]
             if not n:
                 continue
+            k = len(tier_terrains[s, t])
             brows.append([s, str(t), str(n), f"{safe[s, t] / n:.3f}"]
-                         + [f"{hazard[(s, t), h] / n:.3f}" for h in _HAZARDS])
+                         + [f"{hazard[(s, t), h] / n:.3f} ({len(hazard_terrains[s, t, h])}/{k})"
+                            for h in _HAZARDS])
+            absent += [f"{h} in {s} tier {t}" for h in _HAZARDS if not hazard[(s, t), h]]
     balance = _table(["split", "tier", "cells", "safe"] + list(_HAZARDS), brows) if brows else \
         "(no labelled samples)"
+    if absent:
+        balance += ("\n\n**Warning: hazard causes absent.** No cell fails " + "; ".join(absent)
+                    + ". Scores per cause cannot be measured there; widen the recipe's "
+                    "`[terrain.vary]` ranges or add terrains.")
 
     r = recipe
     renderer, renderer_option = _renderers(lines)
@@ -97,7 +111,8 @@ Splits are by terrain: no terrain appears in two splits.
 ## Label balance
 
 Fraction of safety cells that are safe, and that fail each hazard test
-(one cell can fail several), per split and tier:
+(one cell can fail several), per split and tier; in brackets, the terrains
+with at least one such cell out of the split's terrains in that tier:
 
 {balance}
 

@@ -341,15 +341,22 @@ def _wrap(section: str, fn: Callable[[], Any]) -> Any:
 def check_recipe(recipe: Recipe) -> None:
     """Check the pass-through tables with the classes that consume them.
 
-    Terrain spec (with the lowest, highest and every choice of each draw),
-    rig, descent parameters and lander. Done before any rendering so a typo
+    Terrain spec (with the lowest, highest and every choice of each draw,
+    and with every range at its low end and at its high end together), rig,
+    descent parameters and lander. Done before any rendering so a typo
     in ``[rig]`` fails in the first second, not in a worker after the JIT
     warm-up.
     """
     variants: list[dict] = [{}]
-    for key, choice in flatten_vary(recipe.terrain.vary).items():
+    vary = flatten_vary(recipe.terrain.vary)
+    for key, choice in vary.items():
         values = [choice[0], choice[-1]] if is_uniform_range(choice) else list(choice)
         variants += [{key: v} for v in values]
+    # every range at its low end, then at its high end, together: draws that only
+    # fail in combination (a rock-count cap, min <= max pairs) fail here, not in a worker
+    ranges = {k: c for k, c in vary.items() if is_uniform_range(c)}
+    if len(ranges) > 1:
+        variants += [{k: c[0] for k, c in ranges.items()}, {k: c[1] for k, c in ranges.items()}]
     for variant in variants:
         spec = terrain_spec_with(recipe, variant)
         where = "terrain.spec" + (f" with terrain.vary {variant}" if variant else "")

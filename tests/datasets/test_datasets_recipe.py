@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from landsafe.datasets.plan import plan_samples, shard_tasks
-from landsafe.datasets.recipe import load_recipe, recipe_from_mapping, shipped_recipes
+from landsafe.datasets.recipe import load_recipe, recipe_from_mapping, sensor_rig, shipped_recipes
 from landsafe.datasets.sampling import draw_sun, draw_target, draw_terrain_spec
 from landsafe.datasets.seeds import frame_stream, terrain_stream
 from landsafe.terrain.config import ConfigError
@@ -122,3 +122,31 @@ def test_cli_rejects_a_bad_recipe_in_one_line_before_rendering(tmp_path):
     assert res.returncode == 2
     assert res.stderr.count("\n") == 1 and "descent.altitudes_m[0] = 15000.0" in res.stderr
     assert not out.exists()
+
+
+def test_draws_that_fail_only_together_are_caught_on_load():
+    # each range alone is fine; both at their high end make too many rocks
+    vary = {"rocks.field_count": [1, 8], "rocks.field_abundance_max": [0.2, 0.3],
+            "rocks.field_size_max_m": [300.0, 400.0]}
+    with pytest.raises(ConfigError, match="rocks expected"):
+        recipe_from_mapping({**BASE, "terrain": {"vary": vary}})
+
+
+def test_shipped_recipes_scatter_rock_fields_away_from_the_target_and_split_test_widely():
+    from landsafe.terrain import Terrain, TerrainSpec
+
+    paper = load_recipe("paper")
+    assert paper.splits.test >= 10
+    assert sensor_rig(paper).camera.shape == (1024, 1024)
+    r = load_recipe("small")
+    tasks = {t.terrain: t for t in plan_samples(r)}
+    offsets, fields = [], 0
+    for k in (0, 1, 2):
+        task = tasks[k]
+        t = Terrain(TerrainSpec.from_mapping(draw_terrain_spec(r, task)),
+                    seed=task.stream("terrain").seed)
+        tx, ty = draw_target(r, task)
+        fields += len(t.rock_fields)
+        offsets += [np.hypot(f["x"] - tx, f["y"] - ty) for f in t.rock_fields]
+    assert fields >= 6  # a main field and at least one drawn field per terrain
+    assert max(offsets) > 300.0 and min(offsets) > 1.0  # none centred on the target
