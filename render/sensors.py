@@ -13,9 +13,10 @@ The table is not self-consistent (DESIGN.md): 66 deg over 100 lidar pixels is
 0.17 mrad (1.7 mm at 10 m), not 2.5 mrad (25 mm at 10 m).
 
 **Which number wins.** The field of view, the image size and the range limits
-win: they define the pixel rays (``pixel_directions(shape, fov_deg)``) and
-the tiers, so the pixel pitch is derived (``ifov_rad``). The "resolution" row
-is kept where it has a physical reading that does not contradict the rest:
+win: they define the pixel rays (``pixel_directions(shape, fov_deg)``; the
+lidar's rays span its scan, ``ray_fov_deg``) and the tiers, so the pixel
+pitch is derived (``ifov_rad``). The "resolution" row is kept where it has a
+physical reading that does not contradict the rest:
 
 * radar: 4.4 m at 1 km is the *beam width* (4.4 mrad full width) of each of
   the 10 x 10 beams, which are spaced 2.4 deg apart (a phased array of narrow
