@@ -56,7 +56,11 @@ def test_registration_of_a_rendered_plane_within_one_cell():
     lidar = register_range(obs.lidar_range, sensor_geometry(meta, "lidar"))
     radar = register_range(obs.radar_range, sensor_geometry(meta, "radar"))
     cam_pts, _, src = register_camera(meta, lidar, radar)
-    assert np.mean(src == 2) > 0.99
+    # camera rays inside the 7.2 deg lidar scan take the lidar range, the rest the radar's
+    cam, li = meta["sensors"]["camera"], meta["sensors"]["lidar"]
+    inside = (np.tan(np.radians(li["fov_deg"]) / 2) / np.tan(np.radians(cam["fov_deg"]) / 2)) ** 2
+    assert np.mean(src == 2) == pytest.approx(inside, abs=0.03)
+    assert np.mean(src >= 1) > 0.99
     for name, pts in (("camera", cam_pts), ("lidar", lidar.points), ("radar", radar.points)):
         true = obs.truth[f"{name}_points"]
         ok = np.isfinite(pts).all(-1) & np.isfinite(true).all(-1)
