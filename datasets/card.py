@@ -12,10 +12,11 @@ from pathlib import Path
 from landsafe.datasets.recipe import SPLITS, Recipe
 from landsafe.datasets.renderer import DEFAULT_RENDERER
 from landsafe.terrain.fileio import atomic_write_text
+from landsafe.terrain.tables import CAUSES
 
 __all__ = ["render_card", "write_card"]
 
-_HAZARDS = ("slope", "roughness", "rock", "crater")
+_HAZARDS = CAUSES
 #: What the card calls a renderer it knows (``module:Class`` -> words).
 _RENDERER_NAMES = {DEFAULT_RENDERER: "Mitsuba 3 (landsafe.render.render_frame)"}
 
