@@ -153,6 +153,8 @@ def detect_rocks(
             crater_like = {id(sh) for sh, _, _ in pair_shadows_with_highlights(big, highs)
                            if sun_side_curvature(sh, u_dir) >= 0.5}
         shadows = [s for s in shadows if id(s) not in crater_like]
+        if not shadows:  # every shadow was a crater wall
+            return []
     level = _shadow_level(ratio, shadow_ratio)  # NaN is never below the threshold
     dark = np.where(finite, ratio, np.float32(1.0))  # then (1 - ratio) / (1 - level), in place
     np.subtract(np.float32(1.0), dark, out=dark)

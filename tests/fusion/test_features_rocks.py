@@ -59,6 +59,21 @@ def test_crater_shadows_are_not_rocks():
     assert len(rocks) == len(ROCKS)
 
 
+def test_only_crater_wall_shadows_give_no_rocks():
+    """Regression: every shadow is a crater wall -> [] (used to raise in np.concatenate)."""
+
+    def make(shape, f):
+        z = np.zeros(shape)
+        bowl_crater(z, GSD / f, 120 * f, 120 * f, 4.0)  # one 4 m crater, no rocks
+        return shade(z, GSD / f, 30.0, 30.0)
+
+    img = supersampled(make, (N, N), 4)
+    sun_az, sun_el = np.radians(30.0), np.radians(30.0)
+    kept = detect_rocks(img, sun_az, sun_el, GSD, keep_crater_shadows=True)
+    assert kept and all(np.hypot(q.row - 120, q.col - 120) < 30 for q in kept)  # its wall
+    assert detect_rocks(img, sun_az, sun_el, GSD) == []
+
+
 def test_flat_image_no_rocks_and_rock_map():
     assert detect_rocks(np.ones((64, 64)), np.radians(10.0), np.radians(30.0), 0.1) == []
     rocks = [Rock(10.0, 10.0, 0.8, 6.0, 5.0), Rock(40.0, 40.0, 0.2, 6.0, 2.0)]
