@@ -40,8 +40,9 @@ from landsafe.fusion.craters import (
     sun_vector_image,
 )
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.index import pairs_grid
 
-__all__ = ["Rock", "detect_rocks", "rock_map"]
+__all__ = ["Rock", "detect_rocks", "footprint_rock_height", "rock_map"]
 
 
 @dataclass(frozen=True)
@@ -225,3 +226,55 @@ def rock_map(rocks, shape, *, min_height: float = 0.0, margin_px=0.0) -> np.ndar
         yy, xx = np.mgrid[r0:r1, c0:c1] + 0.5
         out[r0:r1, c0:c1] |= (yy - r.row) ** 2 + (xx - r.col) ** 2 <= rad**2 + 0.25
     return out
+
+
+def footprint_rock_height(x, y, diameter, height, grid, footprint_radius_m, *,
+                          position: str = "cell", margin_m: float = 0.0) -> np.ndarray:
+    """Tallest rock whose nominal disc a landing footprint in each cell touches, metres.
+
+    The ground truth's rock rule (:mod:`landsafe.terrain.truth`) with given rocks
+    (onboard: the detected ones, their estimated ground position, diameter and
+    height): a footprint of radius ``R_f`` centred at ``p`` touches the disc of
+    a rock at ``c`` of diameter ``D`` when ``|p - c| < R_f + D / 2 + margin_m``.
+
+    Parameters
+    ----------
+    x, y, diameter, height : array_like (n,)
+        Rock centres on the ground (m), diameters (m), heights (m).
+    grid : SafetyGrid
+    footprint_radius_m : float
+        ``R_f`` (m).
+    position : {"cell", "centre"}
+        Where the footprint may be centred: ``"cell"`` anywhere in the cell
+        (the distance from the rock to the cell square counts), ``"centre"``
+        only at the cell centre.
+    margin_m : float
+        Extra reach (m), e.g. for the navigation error; 0 is the truth's rule.
+
+    Returns
+    -------
+    ndarray (ny, nx) float64: the tallest such rock's height, 0 where none.
+    """
+    if position not in ("cell", "centre"):
+        raise ConfigError(f"position = {position!r}: expected 'cell' or 'centre'")
+    x, y, d, h = (np.asarray(v, dtype=np.float64).ravel() for v in (x, y, diameter, height))
+    if not x.size == y.size == d.size == h.size:
+        raise ValueError("footprint_rock_height: x, y, diameter, height differ in length")
+    if not (np.isfinite(footprint_radius_m) and footprint_radius_m > 0 and margin_m >= 0):
+        raise ValueError(f"footprint_radius_m = {footprint_radius_m!r}, margin_m = "
+                         f"{margin_m!r}: expected metres > 0 and >= 0")
+    out = np.zeros(grid.ny * grid.nx)
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(d) & np.isfinite(h)
+    if not ok.any():
+        return out.reshape(grid.shape)
+    x, y, d, h = x[ok], y[ok], d[ok], h[ok]
+    reach = float(footprint_radius_m) + 0.5 * np.maximum(d, 0.0) + float(margin_m)
+    half = 0.5 * grid.cell if position == "cell" else 0.0
+    xs = grid.x0 + (np.arange(grid.nx) + 0.5) * grid.cell
+    ys = grid.y0 + (np.arange(grid.ny) + 0.5) * grid.cell
+    for cell, rock in pairs_grid(xs, ys, x, y, reach + half):  # the boxes: a superset
+        dx = np.maximum(np.abs(xs[cell % grid.nx] - x[rock]) - half, 0.0)
+        dy = np.maximum(np.abs(ys[cell // grid.nx] - y[rock]) - half, 0.0)
+        hit = np.hypot(dx, dy) < reach[rock]
+        np.maximum.at(out, cell[hit], h[rock[hit]])
+    return out.reshape(grid.shape)
