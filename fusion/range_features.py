@@ -5,17 +5,25 @@ space; :func:`landsafe.fusion.features.extract_features` carries them to the
 cells.  Gradients in index space become terrain slopes through the Jacobian of
 the rays' ground positions on the frame's ground plane, which is exact for a
 locally affine scan-to-ground map.
+
+:func:`footprint_planes` is the footprint-scale alternative (the ``landsafe``
+feature set's ``lidar_fp_slope`` / ``lidar_fp_roughness``): one least-squares
+plane per cell through the points of one landing footprint, in terrain
+coordinates.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from landsafe.fusion.lmeds import lmeds_planes
-from landsafe.fusion.registration import RangePoints
+from landsafe.fusion.registration import CellBinner, RangePoints
+from landsafe.terrain.index import pairs_grid
 
-__all__ = ["detrended", "ground_jacobian", "incidence", "lidar_layers", "radar_layers",
-           "slope_from_index_gradient"]
+__all__ = ["FootprintPlanes", "detrended", "footprint_planes", "ground_jacobian", "incidence",
+           "lidar_layers", "radar_layers", "slope_from_index_gradient"]
 
 
 def ground_jacobian(geo, plane):
@@ -95,3 +103,101 @@ def lidar_layers(lidar: RangePoints, plane, window, n_subsets, seed):
     slope = np.arctan(np.hypot(gx, gy))  # Eq. 6 as an angle
     rough = planes.max_residual  # Eq. 7
     return slope, rough, incidence(gx, gy, lidar.directions)
+
+
+@dataclass
+class FootprintPlanes:
+    """Least-squares planes of the range points of each cell's footprint, all (ny, nx).
+
+    ``slope`` (rad), ``roughness`` (m, max - min of the vertical residuals),
+    ``gx, gy`` (the plane's dz/dx, dz/dy), ``count`` (points used; NaN layers
+    where it is below the minimum or the points are collinear).
+    """
+
+    slope: np.ndarray
+    roughness: np.ndarray
+    gx: np.ndarray
+    gy: np.ndarray
+    count: np.ndarray
+
+
+def _footprint_pairs(grid, px, py, radius):
+    """(flat cell, point) pairs: points within ``radius`` of the cell centre, else in the cell."""
+    if grid.cell > 2.0 * radius:
+        b = CellBinner(grid, np.stack([px, py], axis=-1))
+        return b.idx, np.flatnonzero(b.ok)
+    xs = grid.x0 + (np.arange(grid.nx) + 0.5) * grid.cell
+    ys = grid.y0 + (np.arange(grid.ny) + 0.5) * grid.cell
+    found = list(pairs_grid(xs, ys, px, py, np.full(px.size, float(radius))))
+    if not found:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    cell, pt = (np.concatenate(v) for v in zip(*found, strict=True))
+    keep = np.hypot(xs[cell % grid.nx] - px[pt], ys[cell // grid.nx] - py[pt]) <= radius
+    return cell[keep], pt[keep]
+
+
+def footprint_planes(points, grid, footprint_radius_m: float, *,
+                     min_points: int = 5) -> FootprintPlanes:
+    """Plane fit over the points of one landing footprint per cell (as ALHAT / S4 do).
+
+    Cells no larger than a footprint (side <= ``2 R_f``) take the points within
+    ``R_f`` (horizontal distance, m) of the cell centre, larger cells the points
+    inside the cell.  ``z = a x + b y + c`` by least squares; slope
+    ``arctan(hypot(a, b))`` (rad) and roughness ``max - min`` of the residuals
+    ``z - plane`` (m).  NaN where fewer than ``min_points`` points or they are
+    collinear.
+
+    Parameters
+    ----------
+    points : ndarray (..., 3)
+        World XYZ (m); non-finite points are skipped.
+    grid : SafetyGrid
+    footprint_radius_m : float
+    min_points : int
+    """
+    if not (np.isfinite(footprint_radius_m) and footprint_radius_m > 0):
+        raise ValueError(f"footprint_radius_m = {footprint_radius_m!r}: expected metres > 0")
+    if int(min_points) < 3:
+        raise ValueError(f"min_points = {min_points!r}: a plane needs at least 3")
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    n_cells = grid.nx * grid.ny
+    nan = np.full(n_cells, np.nan)
+    cell, pt = _footprint_pairs(grid, p[:, 0], p[:, 1], float(footprint_radius_m))
+    count = np.bincount(cell, minlength=n_cells).astype(np.float64)
+    out = FootprintPlanes(nan.copy(), nan.copy(), nan.copy(), nan.copy(), count)
+    if cell.size:
+        # coordinates about the cell centre and the cell's mean height (conditioning)
+        xc = grid.x0 + (cell % grid.nx + 0.5) * grid.cell
+        yc = grid.y0 + (cell // grid.nx + 0.5) * grid.cell
+        dx, dy = p[pt, 0] - xc, p[pt, 1] - yc
+        with np.errstate(invalid="ignore", divide="ignore"):
+            z = p[pt, 2] - (np.bincount(cell, p[pt, 2], n_cells) / count)[cell]
+
+        def s(w):
+            return np.bincount(cell, w, n_cells)
+
+        sx, sy, sxx, sxy, syy, sxz, syz, sz = (s(w) for w in (dx, dy, dx * dx, dx * dy,
+                                                             dy * dy, dx * z, dy * z, z))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            vxx, vyy, vxy = sxx - sx * sx / count, syy - sy * sy / count, sxy - sx * sy / count
+            det = vxx * vyy - vxy * vxy
+        ok = (count >= min_points) & (det > 1e-9 * (vxx + vyy) ** 2)
+        a_mat = np.stack([np.stack([sxx, sxy, sx], -1), np.stack([sxy, syy, sy], -1),
+                          np.stack([sx, sy, count], -1)], -2)[ok]
+        sol = np.linalg.solve(a_mat, np.stack([sxz, syz, sz], -1)[ok][..., None])[..., 0]
+        coef = np.full((n_cells, 3), np.nan)
+        coef[ok] = sol
+        used = ok[cell]
+        c = cell[used]
+        r = z[used] - (coef[c, 0] * dx[used] + coef[c, 1] * dy[used] + coef[c, 2])
+        hi = np.full(n_cells, -np.inf)
+        lo = np.full(n_cells, np.inf)
+        np.maximum.at(hi, c, r)
+        np.minimum.at(lo, c, r)
+        out.gx, out.gy = coef[:, 0], coef[:, 1]
+        out.slope = np.arctan(np.hypot(out.gx, out.gy))
+        out.roughness = np.where(ok, hi - lo, np.nan)
+    for k in ("slope", "roughness", "gx", "gy", "count"):
+        setattr(out, k, getattr(out, k).reshape(grid.shape))
+    return out
