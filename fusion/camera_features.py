@@ -1,9 +1,21 @@
-"""Camera features f3, f4, f5 (Eqs. 3-5) and the sun as the camera sees it.
+"""Camera features: f3, f4, f5 (Eqs. 3-5), the ``landsafe`` set's texture and rock height.
 
 The image is reduced in ``s × s`` pixel blocks (registered by the block
 centre's ray) before it is binned into the safety cells; the crater and rock
 detectors run on the full image with the sun's direction in the image and its
 elevation above the local ground, both in radians.
+
+Scale-free texture (:func:`texture_blocks`): the image divided by its local
+background mean (a box of a few footprints), the *background ratio*, is 1 on
+lit plains, near 0 in shadow, and does not change with exposure, albedo or
+the sun's brightness.  Per cell: the largest gradient magnitude of the ratio
+(``texture_gradient``, per pixel), its standard deviation
+(``texture_spread``) and the share of pixels below a shadow ratio
+(``shadow_fraction``), all at pixel scale (no smoothing across cells).
+
+``rock_height`` registers each detected rock on the ground (its pixel's ray
+and the camera range there) and applies the truth's footprint reach rule
+(:func:`~landsafe.fusion.rocks.footprint_rock_height`).
 """
 
 from __future__ import annotations
@@ -15,12 +27,22 @@ import numpy as np
 from scipy import ndimage
 
 from landsafe.fusion.craters import crater_map, detect_craters
-from landsafe.fusion.registration import CellBinner, register_camera, sensor_geometry
-from landsafe.fusion.rocks import detect_rocks, rock_map
+from landsafe.fusion.registration import (
+    CellBinner,
+    camera_ranges,
+    register_camera,
+    sensor_geometry,
+)
+from landsafe.fusion.rocks import detect_rocks, footprint_rock_height, rock_map
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.frames import focal_length_px, rays_world
 
-__all__ = ["CameraLayers", "blocks", "camera_layers", "camera_roughness_blocks",
-           "choose_stride", "sun_azimuth_in_image", "sun_in_image"]
+__all__ = ["CameraLayers", "TEXTURE_FEATURES", "blocks", "camera_layers",
+           "camera_roughness_blocks", "choose_stride", "sun_azimuth_in_image", "sun_in_image",
+           "texture_blocks"]
+
+#: The scale-free texture features (:func:`texture_blocks`).
+TEXTURE_FEATURES = ("texture_gradient", "texture_spread", "shadow_fraction")
 
 #: Below this sun elevation above the local ground (and this close to the zenith)
 #: shadows are unusable, so f4 / f5 stay missing.
@@ -139,6 +161,74 @@ def camera_roughness_blocks(img, s, window_px, finite=None, *, s1=None):
     return out
 
 
+def texture_blocks(img, s, background_px, shadow_ratio, finite=None, *, s1=None) -> dict:
+    """Background-ratio statistics of ``s × s`` pixel blocks (scale-free texture).
+
+    The background is the mean intensity over a box of about ``background_px``
+    pixels (at least 3 blocks; NaN-aware), computed on the block means; the
+    ratio is ``image / background``.  Per block (``(rows // s, cols // s)``
+    arrays): ``n`` valid pixels, ``r1`` / ``r2`` sums of the ratio and of its
+    square, ``shadow`` pixels with ratio below ``shadow_ratio``, ``grad`` the
+    largest gradient magnitude of the ratio (central differences, per pixel;
+    the background is taken constant within a block, it varies over several).
+    All dimensionless and unchanged when the image is multiplied by a constant.
+    ``s1``: the block sums of the image (NaN as 0) when the caller has them.
+    """
+    all_finite = finite is None or bool(finite.all())
+    v = img if all_finite else np.where(finite, img, np.float32(0.0))
+    n = (np.full((img.shape[0] // s, img.shape[1] // s), float(s * s)) if all_finite
+         else blocks(finite, s, "sum"))
+    if s1 is None:
+        s1 = blocks(v, s, "sum")
+    s2 = blocks(v * v, s, "sum")
+    wb = max(3, 2 * int(round(0.5 * (background_px / s - 1.0))) + 1)  # odd, >= 3 blocks
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bg = (ndimage.uniform_filter(s1, wb, mode="nearest")
+              / ndimage.uniform_filter(n, wb, mode="nearest"))
+    bg[~(bg > 0)] = np.nan
+    g_r, g_c = np.gradient(img)
+    grad = np.hypot(g_r, g_c)
+    if not all_finite:
+        grad[~np.isfinite(grad)] = 0.0
+    thr = np.repeat(np.repeat((shadow_ratio * bg).astype(np.float32), s, 0), s, 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = {"n": n, "r1": s1 / bg, "r2": s2 / (bg * bg),
+               "shadow": blocks(img < thr, s, "sum"),
+               "grad": blocks(grad, s, "max") / bg}
+    empty = n == 0
+    for k in ("r1", "r2", "grad"):
+        out[k][empty] = np.nan
+    return out
+
+
+def _texture_cells(tex, cells: CellBinner) -> dict:
+    """Per-cell texture features from :func:`texture_blocks`' block layers."""
+    n = cells.sum(tex["n"])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = cells.sum(tex["r1"]) / n
+        var = np.maximum(cells.sum(tex["r2"]) / n - mean * mean, 0.0)
+        frac = cells.sum(tex["shadow"]) / n
+    seen = n > 0
+    return {"texture_gradient": cells.max(tex["grad"]),
+            "texture_spread": np.where(seen, np.sqrt(var), np.nan),
+            "shadow_fraction": np.where(seen, frac, np.nan)}
+
+
+def _rocks_on_ground(rocks, meta, geo, lidar, radar, plane):
+    """Ground ``x, y`` (m) and diameter (m) of detected rocks: their pixel's ray and range."""
+    f = focal_length_px(geo.shape[1], geo.fov_deg)
+    rc = np.array([[r.row, r.col] for r in rocks], dtype=np.float64)
+    u = (rc[:, 1] - 0.5 * geo.shape[1]) / f
+    v = (rc[:, 0] - 0.5 * geo.shape[0]) / f
+    d = np.stack([u, v, np.ones_like(u)], axis=-1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    _, dirs = rays_world(geo.pose, d)
+    rng, _ = camera_ranges(dirs, lidar, radar, plane, geo.origin)
+    xyz = geo.origin + rng[:, None] * dirs
+    width = np.array([r.width_px for r in rocks]) * rng * geo.pitch_rad
+    return xyz[:, 0], xyz[:, 1], width
+
+
 def _rocks_at_their_range(rocks, s, brange, geo, gsd):
     """Rescale rock heights with the gsd at each rock (registered camera range there).
 
@@ -172,12 +262,16 @@ def _margin_px(detections, s, brange, geo, margin_m):
 
 
 def camera_layers(camera, meta, grid, lidar, radar, plane, wanted, *, stride,
-                  rock_height_limit_m, hazard_margin_m) -> CameraLayers:
-    """f3, f4, f5 and the camera's aux layers (Eqs. 3-5).
+                  rock_height_limit_m, hazard_margin_m, footprint_radius_m=2.0,
+                  texture_background_m=12.0, shadow_ratio=0.55,
+                  rock_reach_margin_m=0.0) -> CameraLayers:
+    """The camera features that ``wanted`` names, and the camera's aux layers.
 
-    Camera pixels are registered in ``s × s`` blocks (the block centre's ray),
-    about 3 blocks per cell side; image-space maps are reduced per block (sum,
-    any) and binned into the cells.
+    f3, f4, f5 (Eqs. 3-5), and the ``landsafe`` set's ``rock_height``,
+    ``texture_gradient``, ``texture_spread``, ``shadow_fraction`` (module
+    docstring).  Camera pixels are registered in ``s × s`` blocks (the block
+    centre's ray), about 3 blocks per cell side; image-space maps are reduced
+    per block (sum, any, max) and binned into the cells.
     """
     out = CameraLayers(observed=np.zeros(grid.shape, bool))
     features, aux, info = out.features, out.aux, out.info
@@ -221,6 +315,11 @@ def camera_layers(camera, meta, grid, lidar, radar, plane, wanted, *, stride,
     if "camera_roughness" in wanted:
         features["camera_roughness"] = cells.mean(
             camera_roughness_blocks(img, s, window_px, finite_px, s1=block_sum))
+    if any(f in wanted for f in TEXTURE_FEATURES):
+        tex = texture_blocks(img, s, texture_background_m / gsd, shadow_ratio, finite_px,
+                             s1=block_sum)
+        features.update({k: v for k, v in _texture_cells(tex, cells).items() if k in wanted})
+        info["texture_background_px"] = float(texture_background_m / gsd)
     az, el = sun_in_image(meta, plane)
     info.update(sun_azimuth_image_deg=float(np.degrees(az)),
                 sun_elevation_local_deg=float(np.degrees(el)))
@@ -233,19 +332,29 @@ def camera_layers(camera, meta, grid, lidar, radar, plane, wanted, *, stride,
         features["craters"] = cells.any(blocks(cmap, s, "any"))  # Eq. 4 (+ footprint margin)
         info["n_craters"] = len(craters)
         out.craters = craters
-    if "rocks" in wanted:
+    if "rocks" in wanted or "rock_height" in wanted:
         rocks = detect_rocks(img, az, el, gsd)
         rocks = _rocks_at_their_range(rocks, s, brange, geo, gsd)
-        m = blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m,
-                             margin_px=_margin_px(rocks, s, brange, geo, hazard_margin_m)),
-                    s, "any")
-        features["rocks"] = cells.any(m)  # Eq. 5 (+ footprint margin)
-        rh = np.zeros(m.shape)
+        nb = (img.shape[0] // s, img.shape[1] // s)
+        if "rocks" in wanted:
+            m = blocks(rock_map(rocks, img.shape, min_height=rock_height_limit_m,
+                                 margin_px=_margin_px(rocks, s, brange, geo, hazard_margin_m)),
+                        s, "any")
+            features["rocks"] = cells.any(m)  # Eq. 5 (+ footprint margin)
+        rh = np.zeros(nb)
         for r in rocks:
-            br = int(np.clip(r.row // s, 0, m.shape[0] - 1))
-            bc = int(np.clip(r.col // s, 0, m.shape[1] - 1))
+            br = int(np.clip(r.row // s, 0, nb[0] - 1))
+            bc = int(np.clip(r.col // s, 0, nb[1] - 1))
             rh[br, bc] = max(rh[br, bc], r.height)
-        aux["rock_height"] = cells.max(rh)
+        aux["rock_height_cell"] = cells.max(rh)
+        if "rock_height" in wanted:  # the truth's footprint reach rule, detected rocks
+            if rocks:
+                x, y, diam = _rocks_on_ground(rocks, meta, geo, lidar, radar, plane)
+                reach = footprint_rock_height(x, y, diam, [r.height for r in rocks], grid,
+                                              footprint_radius_m, margin_m=rock_reach_margin_m)
+            else:
+                reach = np.zeros(grid.shape)
+            features["rock_height"] = np.where(out.observed, reach, np.nan)
         info["n_rocks"] = len(rocks)
         out.rocks = rocks
     return out

@@ -1,4 +1,4 @@
-"""Onboard terrain features f1-f7 on a frame's safety grid (paper section 3, Table 3).
+"""Onboard terrain features on a frame's safety grid: Table 3 (f1-f7) and the ``landsafe`` set.
 
 :func:`extract_features` turns one frame's sensor outputs into named
 ``(ny, nx)`` arrays on a :class:`~landsafe.terrain.SafetyGrid` (units; how
@@ -32,6 +32,29 @@ each reaches the cells):
     hold it, see :func:`~landsafe.fusion.lmeds.lmeds_plane_fit`); the max over
     the cell's points, interpolated where the lidar is sparse.
 
+The ``landsafe`` feature set (:data:`~landsafe.terrain.tables.FEATURE_SETS`)
+adds footprint-scale and scale-free features:
+
+``rock_height`` (camera, m)
+    The tallest detected rock whose nominal disc a landing footprint centred
+    anywhere in the cell touches: the ground truth's reach ``R_f + D / 2``
+    (:mod:`landsafe.terrain.truth`) with the detected rocks' registered ground
+    position, estimated diameter (shadow width) and height
+    (:func:`~landsafe.fusion.rocks.footprint_rock_height`).  0 where the camera
+    saw the cell and no rock reaches it.
+``texture_gradient``, ``texture_spread``, ``shadow_fraction`` (camera, 1)
+    Of the background ratio ``image / local background mean`` (a box of 3
+    footprint diameters): the largest gradient magnitude over the cell's
+    pixels (per pixel), the standard deviation over them, the share of them
+    below the shadow ratio 0.55 (:func:`~landsafe.fusion.camera_features.texture_blocks`).
+    Independent of exposure and albedo; at pixel scale, not smoothed across cells.
+``lidar_fp_slope`` (lidar, rad), ``lidar_fp_roughness`` (lidar, m)
+    Least-squares plane through the lidar points within one footprint radius
+    of the cell centre (cells no larger than a footprint) or inside the cell
+    (larger cells): its slope, and ``max - min`` of the residuals, as ALHAT and
+    S4 do (:func:`~landsafe.fusion.range_features.footprint_planes`).  NaN with
+    fewer than 5 points.
+
 NaN means missing: the sensor is inactive in the frame, failed (no valid
 return), or did not see the cell.  Unobserved cells are never zero (a zero
 would read as "safe").
@@ -57,7 +80,7 @@ import numpy as np
 
 from landsafe.fusion.camera_features import camera_layers
 from landsafe.fusion.names import ALL_FEATURES, FEATURE_SENSOR, FEATURES_BY_TIER, SENSORS
-from landsafe.fusion.range_features import lidar_layers, radar_layers
+from landsafe.fusion.range_features import footprint_planes, incidence, lidar_layers, radar_layers
 from landsafe.fusion.registration import (
     CellBinner,
     CellSampler,
@@ -68,15 +91,23 @@ from landsafe.fusion.registration import (
 )
 from landsafe.terrain.config import ConfigError
 from landsafe.terrain.lander import LanderSpec
+from landsafe.terrain.tables import DEFAULT_FEATURE_SET, FEATURE_SETS, check_feature_set
 
 __all__ = [
     "FEATURES_BY_TIER",
     "ALL_FEATURES",
     "FEATURE_SENSOR",
+    "FEATURE_SETS",
+    "KNOWN_FEATURES",
     "AUX_LAYERS",
     "FeatureSet",
     "extract_features",
 ]
+
+#: Every feature :func:`extract_features` computes: Table 3's f1-f7, then the
+#: ``landsafe`` set's additions.
+KNOWN_FEATURES: tuple[str, ...] = ALL_FEATURES + tuple(
+    f for f in FEATURE_SENSOR if f not in ALL_FEATURES)
 
 #: Auxiliary onboard layers in ``FeatureSet.aux`` (all (ny, nx) float, NaN = none).
 AUX_LAYERS = {
@@ -91,7 +122,14 @@ AUX_LAYERS = {
     "camera_intensity": "mean camera intensity of the cell",
     "count_lidar": "lidar points binned into the cell (0 = interpolated or unseen)",
     "count_camera": "camera pixels binned into the cell",
-    "rock_height": "tallest detected rock in the cell, m (0 = none seen)",
+    "count_lidar_footprint": "lidar points of the cell's footprint plane (lidar_fp_*)",
+    "rock_height_cell": "tallest detected rock whose centre is in the cell, m (0 = none seen)",
+    "spacing_camera": "camera ground sample distance at the cell, m: camera range x "
+                      "angular pixel step (NaN where the camera does not see the cell)",
+    "spacing_lidar": "lidar point spacing at the cell, m: lidar range x angular scan step "
+                     "(NaN where the lidar does not see the cell)",
+    "spacing_radar": "radar beam spacing at the cell, m: radar range x angular beam step "
+                     "(NaN where the radar does not see the cell)",
     "observed_radar": "1 where the radar sees the cell, else 0",
     "observed_camera": "1 where the camera sees the cell, else 0",
     "observed_lidar": "1 where the lidar sees the cell, else 0",
@@ -105,7 +143,7 @@ class FeatureSet(Mapping):
     Attributes
     ----------
     features : dict of str -> ndarray (ny, nx)
-        The requested features (the tier's Table 3 subset by default).
+        The requested features (the tier's features of the feature set by default).
     aux : dict of str -> ndarray (ny, nx)
         Auxiliary onboard layers (:data:`AUX_LAYERS`).
     observed : ndarray bool (ny, nx)
@@ -156,21 +194,35 @@ def _nan(grid) -> np.ndarray:
     return np.full(grid.shape, np.nan)
 
 
+def _spacing(aux_range, meta, sensor):
+    """``range * angular pixel step`` (m) where the range is known, else NaN."""
+    try:
+        pitch = sensor_geometry(meta, sensor).pitch_rad
+    except ConfigError:
+        return None
+    return aux_range * pitch
+
+
 def extract_features(
     observation,
     frame_meta: dict,
     grid,
     *,
-    features: tuple[str, ...] | None = None,
-    rock_height_limit_m: float | None = None,
     lander=None,
+    features: tuple[str, ...] | None = None,
+    feature_set: str = DEFAULT_FEATURE_SET,
+    rock_height_limit_m: float | None = None,
     hazard_margin_m: float | None = None,
+    rock_reach_margin_m: float = 0.0,
+    texture_background_m: float | None = None,
+    shadow_ratio: float = 0.55,
+    min_footprint_points: int = 5,
     lidar_window: int = 9,
     n_subsets: int = 30,
     seed: int = 0,
     camera_stride: int | None = None,
 ) -> FeatureSet:
-    """Features f1-f7 of one frame on ``grid`` (paper section 3).
+    """The features of one frame on ``grid`` (module docstring for each).
 
     Parameters
     ----------
@@ -181,14 +233,19 @@ def extract_features(
         Onboard-safe frame meta (``tier``, ``active``, ``nav_pose``,
         ``altitude``, ``sun``, ``sensors``); a ``"truth"`` key is ignored.
     grid : SafetyGrid
-    features : tuple of str, optional
-        Features to return; default the frame tier's Table 3 subset
-        (:data:`FEATURES_BY_TIER`).  Any of :data:`ALL_FEATURES` may be asked for.
-    rock_height_limit_m : float, optional
-        Rocks taller than this set f5 (default: ``lander.max_rock_height_m``).
     lander : LanderSpec or its dict, optional
         The lander's own limits (onboard knowledge; default ``LanderSpec()``):
-        the rock-height limit and the footprint that the hazard margin uses.
+        the rock-height limit of f5, the footprint of the hazard margin, of
+        ``rock_height``'s reach and of the lidar footprint planes.
+    features : tuple of str, optional
+        Features to return (any of :data:`KNOWN_FEATURES`); overrides
+        ``feature_set``.
+    feature_set : str
+        A name of :data:`~landsafe.terrain.tables.FEATURE_SETS`: the frame
+        tier's features of that set (``"paper"``: Table 3, ``"landsafe"``:
+        the footprint-scale set, the default).
+    rock_height_limit_m : float, optional
+        Rocks taller than this set f5 (default: ``lander.max_rock_height_m``).
     hazard_margin_m : float, optional
         Widening of the f4 / f5 hazard maps, metres on the ground: each
         detected rock disk / crater ellipse grows by this much, so the maps mark
@@ -196,8 +253,19 @@ def extract_features(
         rule: hazard centre within footprint radius + hazard radius).  Default:
         the lander's footprint radius, ``footprint_diameter_m / 2``; 0 gives
         Eqs. 4-5 literally (only the cells under the detections).
+    rock_reach_margin_m : float
+        Extra reach of ``rock_height`` beyond the truth's ``R_f + D / 2``
+        (m; e.g. for the navigation error).  0: the truth's rule.
+    texture_background_m : float, optional
+        Side of the background box of the texture features, metres on the
+        ground (default: 3 footprint diameters).
+    shadow_ratio : float
+        ``shadow_fraction`` counts pixels darker than this share of their
+        background (the rock detector's shadow threshold).
+    min_footprint_points : int
+        Fewest lidar points of a footprint plane (``lidar_fp_*``; NaN below).
     lidar_window : int
-        Odd LMedS window side, lidar points.
+        Odd LMedS window side, lidar points (f6, f7).
     n_subsets, seed :
         LMedS random subsets (see :func:`~landsafe.fusion.lmeds.lmeds_plane_fit`).
     camera_stride : int, optional
@@ -216,21 +284,33 @@ def extract_features(
         raise ConfigError(f"frame meta: 'tier' and 'active' are required ({exc!r})") from None
     if tier not in FEATURES_BY_TIER:
         raise ConfigError(f"frame meta tier = {tier!r}: expected 1, 2 or 3")
-    wanted = tuple(features) if features is not None else FEATURES_BY_TIER[tier]
-    bad = [f for f in wanted if f not in ALL_FEATURES]
+    if features is not None:
+        wanted = tuple(features)
+    else:
+        wanted = FEATURE_SETS[check_feature_set(feature_set)][tier]
+    bad = [f for f in wanted if f not in KNOWN_FEATURES]
     if bad:
-        raise ConfigError(f"features: {bad[0]!r} unknown; allowed: {', '.join(ALL_FEATURES)}")
+        raise ConfigError(f"features: {bad[0]!r} unknown; allowed: {', '.join(KNOWN_FEATURES)}")
     spec = LanderSpec.coerce(lander)
+    radius = 0.5 * float(spec.footprint_diameter_m)
     if rock_height_limit_m is None:
         rock_height_limit_m = float(spec.max_rock_height_m)
     if hazard_margin_m is None:
-        hazard_margin_m = 0.5 * float(spec.footprint_diameter_m)
+        hazard_margin_m = radius
+    if texture_background_m is None:
+        texture_background_m = 6.0 * radius
+    for name, v in (("hazard_margin_m", hazard_margin_m),
+                    ("rock_reach_margin_m", rock_reach_margin_m)):
+        if not (np.isfinite(float(v)) and float(v) >= 0):
+            raise ConfigError(f"{name} = {v!r}: expected metres >= 0")
+    if not (np.isfinite(float(texture_background_m)) and float(texture_background_m) > 0):
+        raise ConfigError(f"texture_background_m = {texture_background_m!r}: expected metres > 0")
+    if not 0.0 < float(shadow_ratio) < 1.0:
+        raise ConfigError(f"shadow_ratio = {shadow_ratio!r}: expected a number in (0, 1)")
     hazard_margin_m = float(hazard_margin_m)
-    if not (np.isfinite(hazard_margin_m) and hazard_margin_m >= 0):
-        raise ConfigError(f"hazard_margin_m = {hazard_margin_m!r}: expected metres >= 0")
     need = {FEATURE_SENSOR[f] for f in wanted}
 
-    out = {f: _nan(grid) for f in ALL_FEATURES}
+    out = {f: _nan(grid) for f in KNOWN_FEATURES}
     aux = {k: _nan(grid) for k in AUX_LAYERS}
     observed_by = {s: np.zeros(grid.shape, bool) for s in SENSORS}
     info: dict = {}
@@ -258,8 +338,7 @@ def extract_features(
         aux["incidence_angle"] = aux["radar_incidence"].copy()
         observed_by["radar"] = np.isfinite(out["height"])
 
-    if lidar is not None:  # f6, f7 (Eqs. 6-7) and the lidar's certainty layers
-        slope, rough, inc = lidar_layers(lidar, plane, lidar_window, n_subsets, seed)
+    if lidar is not None:  # f6, f7 (Eqs. 6-7), the footprint planes, certainty layers
         binner = CellBinner(grid, lidar.points)
         at_cells = CellSampler(lidar.geometry, centres)
         count = binner.count()
@@ -270,11 +349,24 @@ def extract_features(
         def both(values, how):  # forward where the cell holds points, else inverse
             return np.where(count > 0, getattr(binner, how)(values), at_cells(values))
 
-        out["lidar_slope"] = both(slope, "mean")
-        out["lidar_roughness"] = both(rough, "max")
+        inc_l = None
+        if "lidar_slope" in wanted or "lidar_roughness" in wanted:
+            slope, rough, inc = lidar_layers(lidar, plane, lidar_window, n_subsets, seed)
+            out["lidar_slope"] = both(slope, "mean")
+            out["lidar_roughness"] = both(rough, "max")
+            inc_l = both(inc, "mean")
+        if "lidar_fp_slope" in wanted or "lidar_fp_roughness" in wanted or inc_l is None:
+            fp = footprint_planes(lidar.points, grid, radius, min_points=min_footprint_points)
+            out["lidar_fp_slope"] = fp.slope
+            out["lidar_fp_roughness"] = fp.roughness
+            aux["count_lidar_footprint"] = fp.count
+            if inc_l is None:  # ray to the cell centre vs the footprint plane's normal
+                ray = centres - lidar.geometry.origin
+                ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+                inc_l = incidence(fp.gx, fp.gy, ray)
         aux["lidar_intensity"] = both(inten, "mean")
         aux["range_lidar"] = both(lidar.range, "mean")
-        inc_l = aux["lidar_incidence"] = both(inc, "mean")
+        aux["lidar_incidence"] = inc_l
         seen = np.isfinite(aux["range_lidar"])
         aux["incidence_angle"] = np.where(np.isfinite(inc_l), inc_l, aux["incidence_angle"])
         aux["count_lidar"] = count
@@ -285,17 +377,26 @@ def extract_features(
     if camera is not None and camera.ndim == 2 and np.isfinite(camera).any():
         cam = camera_layers(camera, meta, grid, lidar, radar, plane, wanted,
                             stride=camera_stride, rock_height_limit_m=rock_height_limit_m,
-                            hazard_margin_m=hazard_margin_m)
+                            hazard_margin_m=hazard_margin_m, footprint_radius_m=radius,
+                            texture_background_m=float(texture_background_m),
+                            shadow_ratio=float(shadow_ratio),
+                            rock_reach_margin_m=float(rock_reach_margin_m))
         out.update(cam.features)
         aux.update(cam.aux)
         info.update(cam.info)
         observed_by["camera"] = cam.observed
         craters_found, rocks_found = cam.craters, cam.rocks
 
+    for s_name, key in (("camera", "range_camera"), ("lidar", "range_lidar"),
+                        ("radar", "range_radar")):
+        if s_name in active:
+            sp = _spacing(aux[key], meta, s_name)
+            if sp is not None:
+                aux[f"spacing_{s_name}"] = np.where(observed_by[s_name], sp, np.nan)
     for s_name, mask in observed_by.items():
         aux[f"observed_{s_name}"] = mask.astype(np.float64)
     # a feature is missing where its sensor did not see the cell
-    for f in ALL_FEATURES:
+    for f in wanted:
         out[f] = np.where(observed_by[FEATURE_SENSOR[f]], out[f], np.nan)
     observed = np.zeros(grid.shape, bool)
     for s_name in need:

@@ -19,8 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from landsafe.fusion.lmeds import lmeds_planes
-from landsafe.fusion.registration import CellBinner, RangePoints
-from landsafe.terrain.index import pairs_grid
+from landsafe.fusion.registration import RangePoints
 
 __all__ = ["FootprintPlanes", "detrended", "footprint_planes", "ground_jacobian", "incidence",
            "lidar_layers", "radar_layers", "slope_from_index_gradient"]
@@ -111,7 +110,8 @@ class FootprintPlanes:
 
     ``slope`` (rad), ``roughness`` (m, max - min of the vertical residuals),
     ``gx, gy`` (the plane's dz/dx, dz/dy), ``count`` (points used; NaN layers
-    where it is below the minimum or the points are collinear).
+    where it is below the minimum or the points are collinear); ``stride`` the
+    scan thinning (1: every point).
     """
 
     slope: np.ndarray
@@ -119,25 +119,47 @@ class FootprintPlanes:
     gx: np.ndarray
     gy: np.ndarray
     count: np.ndarray
+    stride: int = 1
 
 
 def _footprint_pairs(grid, px, py, radius):
-    """(flat cell, point) pairs: points within ``radius`` of the cell centre, else in the cell."""
-    if grid.cell > 2.0 * radius:
-        b = CellBinner(grid, np.stack([px, py], axis=-1))
-        return b.idx, np.flatnonzero(b.ok)
-    xs = grid.x0 + (np.arange(grid.nx) + 0.5) * grid.cell
-    ys = grid.y0 + (np.arange(grid.ny) + 0.5) * grid.cell
-    found = list(pairs_grid(xs, ys, px, py, np.full(px.size, float(radius))))
-    if not found:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    cell, pt = (np.concatenate(v) for v in zip(*found, strict=True))
-    keep = np.hypot(xs[cell % grid.nx] - px[pt], ys[cell // grid.nx] - py[pt]) <= radius
-    return cell[keep], pt[keep]
+    """(flat cell, point) pairs sorted by cell: the points within ``radius`` of the cell
+    centre (cells no larger than ``2 radius``), else the points inside the cell.
+
+    Points are sorted by the cell they lie in (on the grid widened by the reach);
+    each cell takes the points of the ``(2k + 1)²`` cells around it and keeps
+    those within reach, so the pairs come out grouped by cell.
+    """
+    k = 0 if grid.cell > 2.0 * radius else int(np.floor(radius / grid.cell + 0.5))
+    nxe, nye = grid.nx + 2 * k, grid.ny + 2 * k
+    with np.errstate(invalid="ignore"):
+        fi = np.floor((px - grid.x0) / grid.cell) + k
+        fj = np.floor((py - grid.y0) / grid.cell) + k
+    inside = np.flatnonzero((fi >= 0) & (fi < nxe) & (fj >= 0) & (fj < nye))
+    res = (fj[inside] * nxe + fi[inside]).astype(np.int64)
+    order = np.argsort(res, kind="stable")
+    pts = inside[order]
+    per = np.bincount(res, minlength=nxe * nye)
+    first = np.cumsum(per) - per
+    jj, ii = np.divmod(np.arange(grid.ny * grid.nx), grid.nx)
+    off = np.arange(-k, k + 1)
+    dj, di = (o.ravel() for o in np.meshgrid(off, off, indexing="ij"))
+    src = ((jj[:, None] + k + dj[None, :]) * nxe + (ii[:, None] + k + di[None, :])).ravel()
+    n = per[src]
+    seg = np.repeat(np.arange(src.size), n)
+    local = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n)
+    pt = pts[first[src][seg] + local]
+    cell = seg // off.size**2
+    if k:
+        xs = grid.x0 + (ii + 0.5) * grid.cell
+        ys = grid.y0 + (jj + 0.5) * grid.cell
+        keep = (xs[cell] - px[pt]) ** 2 + (ys[cell] - py[pt]) ** 2 <= radius * radius
+        cell, pt = cell[keep], pt[keep]
+    return cell, pt
 
 
-def footprint_planes(points, grid, footprint_radius_m: float, *,
-                     min_points: int = 5) -> FootprintPlanes:
+def footprint_planes(points, grid, footprint_radius_m: float, *, min_points: int = 5,
+                     max_pairs: int = 150_000) -> FootprintPlanes:
     """Plane fit over the points of one landing footprint per cell (as ALHAT / S4 do).
 
     Cells no larger than a footprint (side <= ``2 R_f``) take the points within
@@ -147,57 +169,71 @@ def footprint_planes(points, grid, footprint_radius_m: float, *,
     ``z - plane`` (m).  NaN where fewer than ``min_points`` points or they are
     collinear.
 
+    Cost bound: with cells much smaller than a footprint and a dense scan every
+    point falls in many cells' footprints; when the (cell, point) pairs would
+    exceed ``max_pairs`` the scan is thinned to every ``t``-th row and column
+    (``t`` as small as keeps the bound; ``FootprintPlanes.stride``), which keeps
+    its spacing regular.
+
     Parameters
     ----------
-    points : ndarray (..., 3)
-        World XYZ (m); non-finite points are skipped.
+    points : ndarray (rows, cols, 3) or (n, 3)
+        World XYZ (m) of a scan; non-finite points are skipped.
     grid : SafetyGrid
     footprint_radius_m : float
     min_points : int
+    max_pairs : int
     """
     if not (np.isfinite(footprint_radius_m) and footprint_radius_m > 0):
         raise ValueError(f"footprint_radius_m = {footprint_radius_m!r}: expected metres > 0")
     if int(min_points) < 3:
         raise ValueError(f"min_points = {min_points!r}: a plane needs at least 3")
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    p = p[np.isfinite(p).all(axis=1)]
+    p = np.asarray(points, dtype=np.float64)
     n_cells = grid.nx * grid.ny
-    nan = np.full(n_cells, np.nan)
-    cell, pt = _footprint_pairs(grid, p[:, 0], p[:, 1], float(footprint_radius_m))
-    count = np.bincount(cell, minlength=n_cells).astype(np.float64)
-    out = FootprintPlanes(nan.copy(), nan.copy(), nan.copy(), nan.copy(), count)
+    radius = float(footprint_radius_m)
+    per_point = 1.0 if grid.cell > 2.0 * radius else min(n_cells, np.pi * (radius / grid.cell)**2)
+    n_valid = int(np.isfinite(p).all(axis=-1).sum())
+    stride = max(1, int(np.ceil(np.sqrt(n_valid * per_point / max(int(max_pairs), 1)))))
+    if stride > 1:
+        p = p[::stride, ::stride] if p.ndim == 3 else p[:: stride * stride]
+    p = p.reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    out = FootprintPlanes(*(np.full(n_cells, np.nan) for _ in range(4)),
+                          count=np.zeros(n_cells), stride=stride)
+    cell, pt = _footprint_pairs(grid, p[:, 0], p[:, 1], radius)
     if cell.size:
+        # pairs grouped by cell: per-cell sums with reduceat over the groups
+        start = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+        cells = cell[start]
+        count = np.diff(np.r_[start, cell.size]).astype(np.float64)
+
+        def total(w):
+            return np.add.reduceat(w, start)
+
         # coordinates about the cell centre and the cell's mean height (conditioning)
-        xc = grid.x0 + (cell % grid.nx + 0.5) * grid.cell
-        yc = grid.y0 + (cell // grid.nx + 0.5) * grid.cell
-        dx, dy = p[pt, 0] - xc, p[pt, 1] - yc
-        with np.errstate(invalid="ignore", divide="ignore"):
-            z = p[pt, 2] - (np.bincount(cell, p[pt, 2], n_cells) / count)[cell]
-
-        def s(w):
-            return np.bincount(cell, w, n_cells)
-
-        sx, sy, sxx, sxy, syy, sxz, syz, sz = (s(w) for w in (dx, dy, dx * dx, dx * dy,
-                                                             dy * dy, dx * z, dy * z, z))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            vxx, vyy, vxy = sxx - sx * sx / count, syy - sy * sy / count, sxy - sx * sy / count
-            det = vxx * vyy - vxy * vxy
+        dx = p[pt, 0] - (grid.x0 + (cells % grid.nx + 0.5) * grid.cell).repeat(
+            count.astype(np.int64))
+        dy = p[pt, 1] - (grid.y0 + (cells // grid.nx + 0.5) * grid.cell).repeat(
+            count.astype(np.int64))
+        z = p[pt, 2]
+        z = z - (total(z) / count).repeat(count.astype(np.int64))
+        sx, sy, sxx, sxy, syy, sxz, syz, sz = (total(w) for w in (dx, dy, dx * dx, dx * dy,
+                                                                 dy * dy, dx * z, dy * z, z))
+        vxx, vyy, vxy = sxx - sx * sx / count, syy - sy * sy / count, sxy - sx * sy / count
+        det = vxx * vyy - vxy * vxy
         ok = (count >= min_points) & (det > 1e-9 * (vxx + vyy) ** 2)
         a_mat = np.stack([np.stack([sxx, sxy, sx], -1), np.stack([sxy, syy, sy], -1),
-                          np.stack([sx, sy, count], -1)], -2)[ok]
-        sol = np.linalg.solve(a_mat, np.stack([sxz, syz, sz], -1)[ok][..., None])[..., 0]
-        coef = np.full((n_cells, 3), np.nan)
-        coef[ok] = sol
-        used = ok[cell]
-        c = cell[used]
-        r = z[used] - (coef[c, 0] * dx[used] + coef[c, 1] * dy[used] + coef[c, 2])
-        hi = np.full(n_cells, -np.inf)
-        lo = np.full(n_cells, np.inf)
-        np.maximum.at(hi, c, r)
-        np.minimum.at(lo, c, r)
-        out.gx, out.gy = coef[:, 0], coef[:, 1]
-        out.slope = np.arctan(np.hypot(out.gx, out.gy))
-        out.roughness = np.where(ok, hi - lo, np.nan)
+                          np.stack([sx, sy, count], -1)], -2)
+        coef = np.full((cells.size, 3), np.nan)
+        coef[ok] = np.linalg.solve(a_mat[ok], np.stack([sxz, syz, sz], -1)[ok][..., None])[..., 0]
+        rep = count.astype(np.int64)
+        r = z - (coef[:, 0].repeat(rep) * dx + coef[:, 1].repeat(rep) * dy
+                 + coef[:, 2].repeat(rep))
+        rough = np.maximum.reduceat(r, start) - np.minimum.reduceat(r, start)
+        out.count[cells] = count
+        out.gx[cells], out.gy[cells] = coef[:, 0], coef[:, 1]
+        out.slope[cells] = np.arctan(np.hypot(coef[:, 0], coef[:, 1]))
+        out.roughness[cells] = np.where(ok, rough, np.nan)
     for k in ("slope", "roughness", "gx", "gy", "count"):
         setattr(out, k, getattr(out, k).reshape(grid.shape))
     return out

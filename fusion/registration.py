@@ -108,19 +108,36 @@ def _block_directions(shape, fov_deg, stride):
 
 
 def sensor_geometry(meta: dict, sensor: str) -> SensorGeometry:
-    """Ray model of ``sensor`` from onboard-safe frame ``meta``."""
+    """Ray model of ``sensor`` from onboard-safe frame ``meta``.
+
+    ``sensors.<sensor>`` gives ``shape`` and ``fov_deg`` (the angle its pixels
+    or scan points span across the columns; a scanning lidar's
+    ``scan_fov_deg`` wins when present) and optionally ``rotation``, the 3×3
+    body-from-sensor rotation of a sensor pointed away from the boresight: the
+    sensor's pose is then ``nav_pose`` rotated by it.
+    """
     try:
         s = meta["sensors"][sensor]
         pose = np.asarray(meta["nav_pose"], dtype=float)
         shape = tuple(int(v) for v in s["shape"])
-        fov = float(s["fov_deg"])
-    except (KeyError, TypeError, ValueError) as exc:
+        fov = float(s.get("scan_fov_deg") or s["fov_deg"])
+        rot = s.get("rotation")
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError(
             f"frame meta: sensors.{sensor} needs 'shape' and 'fov_deg' and meta needs "
             f"'nav_pose' ({exc!r})"
         ) from None
     if pose.shape != (4, 4):
         raise ConfigError(f"frame meta nav_pose: shape {pose.shape}, expected 4x4")
+    if not (np.isfinite(fov) and 0.0 < fov < 180.0):
+        raise ConfigError(f"frame meta sensors.{sensor}.fov_deg = {fov!r}: expected (0, 180)")
+    if rot is not None:
+        r = np.asarray(rot, dtype=float)
+        if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-6):
+            raise ConfigError(f"frame meta sensors.{sensor}.rotation: expected a 3x3 "
+                              f"rotation matrix, got {np.asarray(rot).tolist()!r}")
+        pose = pose.copy()
+        pose[:3, :3] = pose[:3, :3] @ r  # world-from-body @ body-from-sensor
     return SensorGeometry(sensor, shape, fov, pose)
 
 
@@ -333,6 +350,11 @@ class CellBinner:
         v = np.asarray(values, dtype=np.float64).ravel()[self.ok]
         fin = np.isfinite(v)
         return (v, self.idx) if fin.all() else (v[fin], self.idx[fin])
+
+    def sum(self, values) -> np.ndarray:
+        """Sum of the finite values per cell (0 where none)."""
+        v, idx = self._values(values)
+        return np.bincount(idx, weights=v, minlength=self.n).reshape(self.grid.shape)
 
     def mean(self, values) -> np.ndarray:
         """Mean of the finite values per cell (NaN where none)."""

@@ -59,3 +59,14 @@ def test_too_few_or_collinear_points_are_missing():
     assert fp.count[0, 0] == 9 and np.isnan(fp.slope[0, 0])  # collinear: no plane
     with pytest.raises(ValueError, match="min_points"):
         footprint_planes(pts, grid, 0.9, min_points=2)
+
+
+def test_dense_scan_is_thinned_within_the_pair_bound():
+    a = np.tan(np.radians(6.0))
+    pts = _points(0.05, a, 0.0, 0.0, extent=2.5)  # 101 x 101 points at 5 cm
+    grid = SafetyGrid(x0=-2.0, y0=-2.0, cell=0.125, nx=32, ny=32)  # 1024 tiny cells
+    fp = footprint_planes(pts, grid, R_F, max_pairs=100_000)
+    assert fp.stride > 1 and fp.count.sum() <= 100_000
+    np.testing.assert_allclose(fp.slope, np.arctan(a), atol=1e-9)
+    full = footprint_planes(pts, grid, R_F, max_pairs=10**9)
+    assert full.stride == 1 and full.count.sum() > 100_000
