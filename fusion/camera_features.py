@@ -180,7 +180,6 @@ def texture_blocks(img, s, background_px, shadow_ratio, finite=None, *, s1=None)
          else blocks(finite, s, "sum"))
     if s1 is None:
         s1 = blocks(v, s, "sum")
-    s2 = blocks(v * v, s, "sum")
     wb = max(3, 2 * int(round(0.5 * (background_px / s - 1.0))) + 1)  # odd, >= 3 blocks
     with np.errstate(invalid="ignore", divide="ignore"):
         bg = (ndimage.uniform_filter(s1, wb, mode="nearest")
@@ -190,10 +189,15 @@ def texture_blocks(img, s, background_px, shadow_ratio, finite=None, *, s1=None)
     grad = np.hypot(g_r, g_c)
     if not all_finite:
         grad[~np.isfinite(grad)] = 0.0
-    thr = np.repeat(np.repeat((shadow_ratio * bg).astype(np.float32), s, 0), s, 1)
+    # deviations from the background, summed per block (no float32 cancellation)
+    bg_px = np.repeat(np.repeat(bg.astype(np.float32), s, 0), s, 1)
+    dev = img - bg_px
+    if not all_finite:
+        dev[~finite] = 0.0
+    d1, d2 = blocks(dev, s, "sum"), blocks(dev * dev, s, "sum")
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = {"n": n, "r1": s1 / bg, "r2": s2 / (bg * bg),
-               "shadow": blocks(img < thr, s, "sum"),
+        out = {"n": n, "r1": n + d1 / bg, "r2": n + 2.0 * d1 / bg + d2 / (bg * bg),
+               "shadow": blocks(dev < np.float32(shadow_ratio - 1.0) * bg_px, s, "sum"),
                "grad": blocks(grad, s, "max") / bg}
     empty = n == 0
     for k in ("r1", "r2", "grad"):

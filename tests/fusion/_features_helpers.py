@@ -79,7 +79,7 @@ def supersampled(fn, shape, factor=4):
 SENSORS_META = {
     "radar": {"fov_deg": 24.0, "shape": [10, 10]},
     "camera": {"fov_deg": 10.0, "shape": [256, 256]},
-    "lidar": {"fov_deg": 66.0, "shape": [100, 100]},
+    "lidar": {"fov_deg": 7.2, "shape": [100, 100]},  # a 7.2 deg scan (1.25 mrad)
 }
 
 

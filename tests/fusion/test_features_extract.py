@@ -5,7 +5,7 @@ import pytest
 from _features_helpers import analytic_frame
 
 from landsafe.fusion import FEATURES_BY_TIER, extract_features
-from landsafe.fusion.features import ALL_FEATURES, AUX_LAYERS, FeatureSet
+from landsafe.fusion.features import AUX_LAYERS, FEATURE_SETS, KNOWN_FEATURES, FeatureSet
 from landsafe.terrain import SafetyGrid
 from landsafe.terrain.config import ConfigError
 from landsafe.terrain.frames import nadir_pose
@@ -20,7 +20,13 @@ GRID = SafetyGrid(x0=-24.0, y0=-24.0, cell=0.75, nx=64, ny=64)
 @pytest.fixture(scope="module")
 def tier3():
     obs, meta, _ = analytic_frame(POSE, PLANE)
-    return obs, meta, extract_features(obs, meta, GRID)
+    return obs, meta, extract_features(obs, meta, GRID, feature_set="paper")
+
+
+@pytest.fixture(scope="module")
+def tier3_landsafe():
+    obs, meta, _ = analytic_frame(POSE, PLANE)
+    return obs, meta, extract_features(obs, meta, GRID)  # the default set
 
 
 def test_table3_subsets_exactly():
@@ -33,8 +39,11 @@ def test_table3_subsets_exactly():
     for tier, active in ((1, ("radar",)), (2, ("radar", "camera")),
                          (3, ("radar", "camera", "lidar"))):
         obs, meta, _ = analytic_frame(POSE, PLANE, tier=tier, active=active)
-        fs = extract_features(obs, meta, GRID)
+        fs = extract_features(obs, meta, GRID, feature_set="paper")
         assert tuple(fs) == FEATURES_BY_TIER[tier]
+        assert all(v.shape == GRID.shape and v.dtype == np.float64 for v in fs.values())
+        fs = extract_features(obs, meta, GRID)
+        assert tuple(fs) == FEATURE_SETS["landsafe"][tier]
         assert all(v.shape == GRID.shape and v.dtype == np.float64 for v in fs.values())
 
 
@@ -81,7 +90,7 @@ def test_unobserved_cells_are_nan_never_zero(tier3):
 @pytest.mark.parametrize("sensor", ["radar", "camera", "lidar"])
 def test_inactive_or_failed_sensor_gives_nan(sensor):
     obs, meta, _ = analytic_frame(POSE, PLANE)
-    want = ALL_FEATURES
+    want = KNOWN_FEATURES
     from landsafe.fusion.features import FEATURE_SENSOR
 
     mine = [f for f in want if FEATURE_SENSOR[f] == sensor]
@@ -111,8 +120,8 @@ class _NoTruth(dict):
 def test_never_reads_truth():
     obs, meta, _ = analytic_frame(POSE, PLANE)
     meta = {**meta, "truth": {"pose": "must not be used"}}
-    fs = extract_features(_NoTruth(obs), meta, GRID)
-    assert np.isfinite(fs["lidar_slope"]).any()
+    fs = extract_features(_NoTruth(obs), meta, GRID, features=KNOWN_FEATURES)
+    assert np.isfinite(fs["lidar_slope"]).any() and np.isfinite(fs["lidar_fp_slope"]).any()
 
 
 def test_bad_meta_and_feature_names_raise():
@@ -121,5 +130,60 @@ def test_bad_meta_and_feature_names_raise():
         extract_features(obs, {**meta, "tier": 4}, GRID)
     with pytest.raises(ConfigError, match="features"):
         extract_features(obs, meta, GRID, features=("slope",))
+    with pytest.raises(ConfigError, match="feature set"):
+        extract_features(obs, meta, GRID, feature_set="table3")
     with pytest.raises(ConfigError, match="active"):
         extract_features(obs, {k: v for k, v in meta.items() if k != "active"}, GRID)
+
+
+def test_landsafe_features_on_a_textured_plane(tier3_landsafe):
+    """A smooth textured 9 deg plane: footprint planes find the slope, no rocks, no shadow."""
+    _, meta, fs = tier3_landsafe
+    slope = fs["lidar_fp_slope"][np.isfinite(fs["lidar_fp_slope"])]
+    assert slope.size > 500  # the 7.2 deg scan covers ~25 m of the 48 m grid
+    assert np.degrees(np.abs(slope - np.radians(SLOPE))).max() < 0.01
+    assert np.nanmax(fs["lidar_fp_roughness"]) < 0.01
+    cam = fs.observed_by["camera"]
+    for name in ("rock_height", "texture_gradient", "texture_spread", "shadow_fraction"):
+        assert np.all(np.isnan(fs[name][~cam])) and np.all(np.isfinite(fs[name][cam])), name
+    assert np.all(fs["shadow_fraction"][cam] == 0) and np.all(fs["rock_height"][cam] == 0)
+    assert np.nanmax(fs["texture_spread"]) < 0.2  # 10 % sinusoidal texture + 1 % noise
+
+
+def test_spacing_layers_are_range_times_angular_step(tier3_landsafe):
+    """Onboard spacing estimates: range x pixel step; at nadir ~ altitude x step."""
+    from landsafe.terrain.resolvability import sensor_spacing_m
+
+    _, meta, fs = tier3_landsafe
+    for sensor in ("camera", "lidar", "radar"):
+        sp = fs.aux[f"spacing_{sensor}"]
+        seen = fs.observed_by[sensor]
+        assert np.all(np.isnan(sp[~seen])) and np.all(np.isfinite(sp[seen])), sensor
+        nadir = sensor_spacing_m(sensor, meta["altitude"], meta["sensors"][sensor])
+        assert np.nanmin(sp) == pytest.approx(nadir, rel=0.03), sensor
+    assert np.nanmedian(fs.aux["spacing_lidar"]) == pytest.approx(0.25, rel=0.05)
+
+
+def test_lidar_rotation_in_meta_is_applied():
+    """A scan pointed 3 deg off the boresight (meta rotation) registers where it looked."""
+    from landsafe.terrain.frames import rotation_matrix
+
+    rot = rotation_matrix(pitch=np.radians(3.0))
+    sensors = {**__import__("_features_helpers").SENSORS_META}
+    sensors["lidar"] = {**sensors["lidar"], "rotation": rot.tolist()}
+    pose = nadir_pose([0.0, 0.0, 201.0])
+    scan_pose = pose.copy()
+    scan_pose[:3, :3] = pose[:3, :3] @ rot
+    obs, meta, _ = analytic_frame(pose, PLANE, sensors=sensors)
+    from _features_helpers import plane_hits
+
+    # the rendered scan: rays of the rotated scan frame
+    rng, pts = plane_hits(scan_pose, (100, 100), 7.2, PLANE)
+    obs["lidar_range"] = rng.astype(np.float32)
+    fs = extract_features(obs, meta, GRID, features=("lidar_fp_slope",))
+    seen = np.isfinite(fs["lidar_fp_slope"])
+    assert seen.sum() > 500
+    np.testing.assert_allclose(fs["lidar_fp_slope"][seen], np.radians(SLOPE), atol=1e-4)
+    xc, _ = GRID.centers()
+    assert np.mean(xc[seen]) == pytest.approx(np.mean(pts[..., 0]), abs=1.0)
+    assert abs(np.mean(pts[..., 0])) > 5.0  # 3 deg at 200 m: ~10 m off the boresight

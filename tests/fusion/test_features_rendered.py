@@ -71,7 +71,7 @@ def test_rendered_plane_features_and_inactive_sensor():
     terrain, frame, obs = rendered("plane")
     meta = obs.meta
     grid = frame_grid(meta, 32)
-    fs = extract_features(obs, meta, grid)
+    fs = extract_features(obs, meta, grid, feature_set="paper")
     for name in ("radar_slope", "lidar_slope"):
         v = fs[name][np.isfinite(fs[name])]
         assert v.size > 0.5 * grid.nx * grid.ny
@@ -79,7 +79,7 @@ def test_rendered_plane_features_and_inactive_sensor():
     assert np.nanmedian(fs["lidar_roughness"]) < 0.1
     assert np.all(fs["rocks"][fs.observed_by["camera"]] == 0)
     off = {**meta, "active": ["radar", "camera"]}
-    fs2 = extract_features(obs, off, grid)
+    fs2 = extract_features(obs, off, grid, feature_set="paper")
     assert np.all(np.isnan(fs2["lidar_slope"])) and np.all(np.isnan(fs2["lidar_roughness"]))
     assert np.isfinite(fs2["camera_roughness"]).any()  # the camera now rests on the radar
     assert fs2.info["camera_source_radar"] > 0.99
@@ -89,7 +89,8 @@ def test_tier2_crater_feature_marks_crater_cells():
     terrain, frame, obs = rendered("craters")
     meta = {**obs.meta, "tier": 2, "active": ["radar", "camera"]}
     grid = frame_grid(meta, 64)
-    fs = extract_features(obs, meta, grid, hazard_margin_m=0.0)  # Eq. 4 literally
+    fs = extract_features(obs, meta, grid, feature_set="paper",
+                          hazard_margin_m=0.0)  # Eq. 4 literally
     f4 = fs["craters"]
     assert set(np.unique(f4[np.isfinite(f4)])) <= {0.0, 1.0}
     big = [c for c in terrain.catalogue.craters if c.diameter >= 2.5]
@@ -107,7 +108,8 @@ def test_tier2_crater_feature_marks_crater_cells():
 def test_tier3_rock_feature_marks_tall_rocks_only():
     terrain, frame, obs = rendered("rocks")
     grid = frame_grid(obs.meta, 32)
-    fs = extract_features(obs, obs.meta, grid, rock_height_limit_m=0.5, hazard_margin_m=0.0)
+    fs = extract_features(obs, obs.meta, grid, feature_set="paper", rock_height_limit_m=0.5,
+                          hazard_margin_m=0.0)
     f5 = fs["rocks"]
     rocks = terrain.catalogue.rocks
     j, i = grid.cell_of(np.array([r.x for r in rocks]), np.array([r.y for r in rocks]))
@@ -116,7 +118,7 @@ def test_tier3_rock_feature_marks_tall_rocks_only():
             assert f5[jj, ii] == 1, r
         elif r.height < 0.4:
             assert f5[jj, ii] == 0, r
-    assert np.nanmax(fs.aux["rock_height"]) == pytest.approx(max(r.height for r in rocks),
+    assert np.nanmax(fs.aux["rock_height_cell"]) == pytest.approx(max(r.height for r in rocks),
                                                              rel=0.15)
 
 
@@ -136,8 +138,9 @@ def test_footprint_margin_marks_the_cells_ground_truth_calls_unsafe(name):
             "active": ["radar", "camera", "lidar"] if tier == 3 else ["radar", "camera"]}
     grid = frame_grid(meta, 32 if name == "rocks" else 64)
     truth = getattr(ground_truth(terrain, grid, lander), hazard)
-    wide = extract_features(obs, meta, grid, lander=lander)[feat]
-    bare = extract_features(obs, meta, grid, lander=lander, hazard_margin_m=0.0)[feat]
+    wide = extract_features(obs, meta, grid, lander=lander, feature_set="paper")[feat]
+    bare = extract_features(obs, meta, grid, lander=lander, feature_set="paper",
+                            hazard_margin_m=0.0)[feat]
     seen = np.isfinite(wide) & truth
     assert seen.sum() >= 10
     recall_wide = np.mean(wide[seen] == 1)
