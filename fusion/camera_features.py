@@ -169,8 +169,9 @@ def texture_blocks(img, s, background_px, shadow_ratio, finite=None, *, s1=None)
     ratio is ``image / background``.  Per block (``(rows // s, cols // s)``
     arrays): ``n`` valid pixels, ``r1`` / ``r2`` sums of the ratio and of its
     square, ``shadow`` pixels with ratio below ``shadow_ratio``, ``grad`` the
-    largest gradient magnitude of the ratio (central differences, per pixel;
-    the background is taken constant within a block, it varies over several).
+    largest gradient magnitude of the ratio, per pixel (central differences,
+    0 across the image border; the background is taken constant within a
+    block, it varies over several).
     All dimensionless and unchanged when the image is multiplied by a constant.
     ``s1``: the block sums of the image (NaN as 0) when the caller has them.
     """
@@ -185,10 +186,11 @@ def texture_blocks(img, s, background_px, shadow_ratio, finite=None, *, s1=None)
         bg = (ndimage.uniform_filter(s1, wb, mode="nearest")
               / ndimage.uniform_filter(n, wb, mode="nearest"))
     bg[~(bg > 0)] = np.nan
-    g_r, g_c = np.gradient(img)
-    grad = np.hypot(g_r, g_c)
+    gsq = np.zeros_like(img)  # |central difference|^2 (0 across the image border)
+    np.square(img[2:] - img[:-2], out=gsq[1:-1])
+    gsq[:, 1:-1] += np.square(img[:, 2:] - img[:, :-2])
     if not all_finite:
-        grad[~np.isfinite(grad)] = 0.0
+        gsq[~np.isfinite(gsq)] = 0.0
     # deviations from the background, summed per block (no float32 cancellation)
     bg_px = np.repeat(np.repeat(bg.astype(np.float32), s, 0), s, 1)
     dev = img - bg_px
@@ -198,7 +200,7 @@ def texture_blocks(img, s, background_px, shadow_ratio, finite=None, *, s1=None)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = {"n": n, "r1": n + d1 / bg, "r2": n + 2.0 * d1 / bg + d2 / (bg * bg),
                "shadow": blocks(dev < np.float32(shadow_ratio - 1.0) * bg_px, s, "sum"),
-               "grad": blocks(grad, s, "max") / bg}
+               "grad": 0.5 * np.sqrt(blocks(gsq, s, "max")) / bg}
     empty = n == 0
     for k in ("r1", "r2", "grad"):
         out[k][empty] = np.nan

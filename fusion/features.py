@@ -115,7 +115,8 @@ AUX_LAYERS = {
     "incidence_angle": "angle between the sensor ray and the fitted plane normal, rad "
                        "(lidar planes where the lidar sees the cell, else radar)",
     "radar_incidence": "radar beam vs radar-slope plane normal, rad",
-    "lidar_incidence": "lidar ray vs LMedS plane normal, rad",
+    "lidar_incidence": "lidar ray vs plane normal, rad (the LMedS planes when f6 / f7 are "
+                       "asked for, else the footprint planes)",
     "range_radar": "radar range at the cell, m",
     "range_lidar": "mean lidar range of the cell, m",
     "range_camera": "mean camera range (registration surface) of the cell, m",

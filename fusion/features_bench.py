@@ -2,7 +2,13 @@
 
 * ``tier3_extraction``: :func:`extract_features` of one tier-3 frame, 1024²
   camera (numpy-shaded rocks with cast shadows on a textured tilted plane),
-  100² lidar, 10² radar (analytic ranges), 64² grid. Target ≤ 150 ms.
+  100² lidar over a 7.2° scan, 10² radar (analytic ranges), 64² grid (0.5 m
+  cells at 200 m), for the default ``landsafe`` feature set and for ``paper``
+  (Table 3). Target ≤ 80 ms for the default set (the issue's 100 ms per frame
+  covers features, engines and fusion), ≤ 150 ms for ``paper``.
+* ``tier3_feature_costs``: the same frame, each ``landsafe`` tier-3 feature
+  alone, minus the registration that every call does (``features=()``);
+  features sharing a detector (``rocks`` / ``rock_height``) share its cost.
 * ``lmeds_100x100_9x9``: :func:`lmeds_plane_fit` on 100² heights, 9×9
   windows, 30 subsets. Target ≤ 100 ms.
 * ``lmeds_vs_ransac``: the same against a per-window loop of scikit-learn's
@@ -26,6 +32,9 @@ from landsafe.terrain.tables import SENSORS
 from landsafe.terrain.timing import median_time
 
 __all__ = ["BENCHMARKS", "synthetic_tier3_frame"]
+
+#: The lidar's scan angle (Table 1: 1.25 mrad x 100 points).
+LIDAR_SCAN_DEG = 7.2
 
 
 def _plane_hits(pose, shape, fov_deg, plane):
@@ -61,11 +70,11 @@ def synthetic_tier3_frame(*, camera_px: int = 1024, altitude: float = 200.0, n_r
     plane = (np.tan(np.radians(4.0)), 0.0, 0.0)
     sensors = {"radar": {"fov_deg": 24.0, "shape": [10, 10]},
                "camera": {"fov_deg": 10.0, "shape": [camera_px, camera_px]},
-               "lidar": {"fov_deg": 66.0, "shape": [100, 100]}}
+               "lidar": {"fov_deg": LIDAR_SCAN_DEG, "shape": [100, 100]}}
     sun_el, sun_az = np.radians(30.0), np.radians(135.0)
     sun = sun_direction(sun_el, sun_az)
     rr, _ = _plane_hits(pose, (10, 10), 24.0, plane)
-    lr, _ = _plane_hits(pose, (100, 100), 66.0, plane)
+    lr, _ = _plane_hits(pose, (100, 100), LIDAR_SCAN_DEG, plane)
     gsd = altitude * 2 * np.tan(np.radians(5.0)) / camera_px
     # rocks: hemispheres 4-20 px wide on the image grid
     yy, xx = np.mgrid[0:camera_px, 0:camera_px].astype(np.float32)
@@ -95,10 +104,33 @@ def bench_tier3_extraction() -> dict:
     obs, meta, grid = synthetic_tier3_frame()
     with threadpool_limits(1):
         t = median_time(lambda: extract_features(obs, meta, grid), repeat=5)
+        tp = median_time(lambda: extract_features(obs, meta, grid, feature_set="paper"),
+                         repeat=5)
         fs = extract_features(obs, meta, grid)
-    return {"median_s": t["median_s"], "min_s": t["min_s"], "target_s": 0.150,
-            "meets_target": t["median_s"] <= 0.150, "n_rocks_found": len(fs.rocks),
+    return {"median_s": t["median_s"], "min_s": t["min_s"], "target_s": 0.080,
+            "meets_target": t["median_s"] <= 0.080,
+            "paper_median_s": tp["median_s"], "paper_target_s": 0.150,
+            "paper_meets_target": tp["median_s"] <= 0.150, "n_rocks_found": len(fs.rocks),
             "camera_stride": fs.info.get("camera_stride")}
+
+
+def bench_tier3_feature_costs() -> dict:
+    from landsafe.fusion.features import extract_features
+    from landsafe.terrain.tables import FEATURE_SETS
+
+    obs, meta, grid = synthetic_tier3_frame()
+    out = {}
+    with threadpool_limits(1):
+        base = median_time(lambda: extract_features(obs, meta, grid, features=()), repeat=5)
+        out["registration_s"] = base["median_s"]
+        for f in FEATURE_SETS["landsafe"][3]:
+            t = median_time(lambda f=f: extract_features(obs, meta, grid, features=(f,)),
+                            repeat=5)
+            out[f"{f}_s"] = max(t["median_s"] - base["median_s"], 0.0)
+        tex = ("texture_gradient", "texture_spread", "shadow_fraction")
+        t = median_time(lambda: extract_features(obs, meta, grid, features=tex), repeat=5)
+        out["texture_all_three_s"] = max(t["median_s"] - base["median_s"], 0.0)
+    return out
 
 
 def _lmeds_input(seed=0):
@@ -178,6 +210,7 @@ def bench_craters_1024() -> dict:
 
 BENCHMARKS = {
     "tier3_extraction": bench_tier3_extraction,
+    "tier3_feature_costs": bench_tier3_feature_costs,
     "lmeds_100x100_9x9": bench_lmeds,
     "lmeds_vs_ransac": bench_lmeds_vs_ransac,
     "craters_1024": bench_craters_1024,

@@ -149,3 +149,26 @@ def test_footprint_margin_marks_the_cells_ground_truth_calls_unsafe(name):
     precision = np.mean(truth[np.isfinite(wide) & (wide == 1)])
     assert precision >= 0.6
     assert np.all(wide[bare == 1] == 1)  # the margin only adds cells
+
+
+def test_rendered_rock_height_follows_the_truths_reach_rule():
+    """rock_height (detected rocks, footprint rule) against ground_truth's rock heights."""
+    from landsafe.terrain import LanderSpec, ground_truth
+
+    terrain, frame, obs = rendered("rocks")
+    lander = LanderSpec(footprint_diameter_m=2.0, max_rock_height_m=0.5)
+    grid = frame_grid(obs.meta, 32)
+    fs = extract_features(obs, obs.meta, grid, lander=lander)
+    rh = fs["rock_height"]
+    seen = fs.observed_by["camera"]
+    assert np.isfinite(rh[seen]).all() and np.isnan(rh[~seen]).all()
+    truth = ground_truth(terrain, grid, lander).rock_height_m
+    tall = seen & (truth > 0.3)
+    assert tall.sum() >= 20
+    assert np.all(rh[tall] >= 0.75 * truth[tall])  # every reached cell sees its rock
+    # cells out of reach of every rock (with a cell and 0.5 m to spare) read 0
+    xc, yc = grid.centers()
+    far = seen.copy()
+    for r in terrain.catalogue.rocks:
+        far &= np.hypot(xc - r.x, yc - r.y) > 1.0 + r.diameter / 2 + grid.cell + 0.5
+    assert far.sum() >= 100 and np.all(rh[far] == 0)
