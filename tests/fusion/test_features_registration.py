@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _features_helpers import analytic_frame
+from _features_helpers import SENSORS_META, analytic_frame
 
 from landsafe.fusion.registration import (
     bin_points,
@@ -19,9 +19,24 @@ PLANE = (np.tan(np.radians(7.0)) * 0.6, np.tan(np.radians(7.0)) * 0.8, 2.0)
 POSE = nadir_pose([5.0, -3.0, 302.0], yaw=0.4, tilt=(0.03, -0.02))
 
 
+# a 66 deg snapshot lidar: wider than the camera, so every camera ray meets it
+WIDE_LIDAR = {**SENSORS_META, "lidar": {"fov_deg": 66.0, "shape": [100, 100]}}
+
+
 @pytest.fixture(scope="module")
 def frame():
-    return analytic_frame(POSE, PLANE)
+    return analytic_frame(POSE, PLANE, sensors=WIDE_LIDAR)
+
+
+def test_narrow_scan_registers_the_centre_and_the_radar_the_rest():
+    """The 7.2 deg scan inside the 10 deg camera: lidar ranges inside it, radar outside."""
+    obs, meta, truth_points = analytic_frame(POSE, PLANE)
+    lidar, radar = _ranges(obs, meta)
+    pts, _, src = register_camera(meta, lidar, radar)
+    centre = src[96:160, 96:160]
+    assert np.all(centre == 2) and np.all(src[:8] == 1) and np.all(src[:, -8:] == 1)
+    err = np.linalg.norm(pts - truth_points, axis=-1)
+    assert np.max(err[src == 2]) < 0.03 and np.max(err) < 0.5
 
 
 def _ranges(obs, meta):
