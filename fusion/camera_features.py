@@ -270,7 +270,7 @@ def _margin_px(detections, s, brange, geo, margin_m):
 def camera_layers(camera, meta, grid, lidar, radar, plane, wanted, *, stride,
                   rock_height_limit_m, hazard_margin_m, footprint_radius_m=2.0,
                   texture_background_m=12.0, shadow_ratio=0.55,
-                  rock_reach_margin_m=0.0) -> CameraLayers:
+                  rock_reach_margin_m=0.0, rock_position="cell") -> CameraLayers:
     """The camera features that ``wanted`` names, and the camera's aux layers.
 
     f3, f4, f5 (Eqs. 3-5), and the ``landsafe`` set's ``rock_height``,
@@ -357,7 +357,8 @@ def camera_layers(camera, meta, grid, lidar, radar, plane, wanted, *, stride,
             if rocks:
                 x, y, diam = _rocks_on_ground(rocks, meta, geo, lidar, radar, plane)
                 reach = footprint_rock_height(x, y, diam, [r.height for r in rocks], grid,
-                                              footprint_radius_m, margin_m=rock_reach_margin_m)
+                                              footprint_radius_m, position=rock_position,
+                                              margin_m=rock_reach_margin_m)
             else:
                 reach = np.zeros(grid.shape)
             features["rock_height"] = np.where(out.observed, reach, np.nan)

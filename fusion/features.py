@@ -41,19 +41,25 @@ adds footprint-scale and scale-free features:
     (:mod:`landsafe.terrain.truth`) with the detected rocks' registered ground
     position, estimated diameter (shadow width) and height
     (:func:`~landsafe.fusion.rocks.footprint_rock_height`).  0 where the camera
-    saw the cell and no rock reaches it.
+    saw the cell and no rock reaches it; NaN where it did not see the cell or
+    the sun is too low or too high for shadows.  ``rock_position="centre"``
+    measures the reach from the cell centre only (the truth's one landing
+    position of a cell no wider than ``R_f``).
 ``texture_gradient``, ``texture_spread``, ``shadow_fraction`` (camera, 1)
     Of the background ratio ``image / local background mean`` (a box of 3
-    footprint diameters): the largest gradient magnitude over the cell's
-    pixels (per pixel), the standard deviation over them, the share of them
-    below the shadow ratio 0.55 (:func:`~landsafe.fusion.camera_features.texture_blocks`).
+    footprint diameters on the ground, at least 3 registration blocks): the
+    largest gradient magnitude over the cell's pixels (central differences,
+    per pixel), the standard deviation over them, the share of them below the
+    shadow ratio 0.55 (:func:`~landsafe.fusion.camera_features.texture_blocks`).
     Independent of exposure and albedo; at pixel scale, not smoothed across cells.
 ``lidar_fp_slope`` (lidar, rad), ``lidar_fp_roughness`` (lidar, m)
     Least-squares plane through the lidar points within one footprint radius
     of the cell centre (cells no larger than a footprint) or inside the cell
     (larger cells): its slope, and ``max - min`` of the residuals, as ALHAT and
     S4 do (:func:`~landsafe.fusion.range_features.footprint_planes`).  NaN with
-    fewer than 5 points.
+    fewer than 5 points.  Works from the lidar meta as given (``fov_deg``, or a
+    scan's ``scan_fov_deg``, and an optional body-from-scan ``rotation``, see
+    :func:`~landsafe.fusion.registration.sensor_geometry`).
 
 NaN means missing: the sensor is inactive in the frame, failed (no valid
 return), or did not see the cell.  Unobserved cells are never zero (a zero
@@ -215,6 +221,7 @@ def extract_features(
     rock_height_limit_m: float | None = None,
     hazard_margin_m: float | None = None,
     rock_reach_margin_m: float = 0.0,
+    rock_position: str = "cell",
     texture_background_m: float | None = None,
     shadow_ratio: float = 0.55,
     min_footprint_points: int = 5,
@@ -257,6 +264,9 @@ def extract_features(
     rock_reach_margin_m : float
         Extra reach of ``rock_height`` beyond the truth's ``R_f + D / 2``
         (m; e.g. for the navigation error).  0: the truth's rule.
+    rock_position : {"cell", "centre"}
+        Where ``rock_height``'s footprint may be centred: anywhere in the cell
+        (default) or at its centre only.
     texture_background_m : float, optional
         Side of the background box of the texture features, metres on the
         ground (default: 3 footprint diameters).
@@ -306,6 +316,8 @@ def extract_features(
             raise ConfigError(f"{name} = {v!r}: expected metres >= 0")
     if not (np.isfinite(float(texture_background_m)) and float(texture_background_m) > 0):
         raise ConfigError(f"texture_background_m = {texture_background_m!r}: expected metres > 0")
+    if rock_position not in ("cell", "centre"):
+        raise ConfigError(f"rock_position = {rock_position!r}: expected 'cell' or 'centre'")
     if not 0.0 < float(shadow_ratio) < 1.0:
         raise ConfigError(f"shadow_ratio = {shadow_ratio!r}: expected a number in (0, 1)")
     hazard_margin_m = float(hazard_margin_m)
@@ -381,7 +393,8 @@ def extract_features(
                             hazard_margin_m=hazard_margin_m, footprint_radius_m=radius,
                             texture_background_m=float(texture_background_m),
                             shadow_ratio=float(shadow_ratio),
-                            rock_reach_margin_m=float(rock_reach_margin_m))
+                            rock_reach_margin_m=float(rock_reach_margin_m),
+                            rock_position=rock_position)
         out.update(cam.features)
         aux.update(cam.aux)
         info.update(cam.info)

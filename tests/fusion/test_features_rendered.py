@@ -172,3 +172,7 @@ def test_rendered_rock_height_follows_the_truths_reach_rule():
     for r in terrain.catalogue.rocks:
         far &= np.hypot(xc - r.x, yc - r.y) > 1.0 + r.diameter / 2 + grid.cell + 0.5
     assert far.sum() >= 100 and np.all(rh[far] == 0)
+    # from the centre only the reach is shorter: a subset of the cells, same heights
+    centre = extract_features(obs, obs.meta, grid, lander=lander, rock_position="centre")
+    c = centre["rock_height"]
+    assert np.all(c[seen] <= rh[seen]) and (c[seen] > 0).sum() < (rh[seen] > 0).sum()
