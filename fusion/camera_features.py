@@ -191,15 +191,19 @@ def texture_blocks(img, s, background_px, shadow_ratio, finite=None, *, s1=None)
     gsq[:, 1:-1] += np.square(img[:, 2:] - img[:, :-2])
     if not all_finite:
         gsq[~np.isfinite(gsq)] = 0.0
-    # deviations from the background, summed per block (no float32 cancellation)
-    bg_px = np.repeat(np.repeat(bg.astype(np.float32), s, 0), s, 1)
-    dev = img - bg_px
+    # deviations from the background, summed per block (no float32 cancellation);
+    # the block background broadcast over each block's pixels
+    nr, nc = bg.shape
+    h, w = nr * s, nc * s
+    bg4 = bg.astype(np.float32)[:, None, :, None]
+    dev = (img[:h, :w].reshape(nr, s, nc, s) - bg4).reshape(h, w)
     if not all_finite:
-        dev[~finite] = 0.0
+        dev[~finite[:h, :w]] = 0.0
+    dark = (dev.reshape(nr, s, nc, s) < np.float32(shadow_ratio - 1.0) * bg4).reshape(h, w)
     d1, d2 = blocks(dev, s, "sum"), blocks(dev * dev, s, "sum")
     with np.errstate(invalid="ignore", divide="ignore"):
         out = {"n": n, "r1": n + d1 / bg, "r2": n + 2.0 * d1 / bg + d2 / (bg * bg),
-               "shadow": blocks(dev < np.float32(shadow_ratio - 1.0) * bg_px, s, "sum"),
+               "shadow": blocks(dark, s, "sum"),
                "grad": 0.5 * np.sqrt(blocks(gsq, s, "max")) / bg}
     empty = n == 0
     for k in ("r1", "r2", "grad"):
