@@ -36,11 +36,21 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from landsafe.fusion.names import SENSORS, TIER_SENSORS, check_tier
+from landsafe.fusion.names import FEATURE_CAUSE, FEATURE_SENSOR, SENSORS, TIER_SENSORS, check_tier
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.resolvability import resolution_certainty, sensor_spacing_m
 
-__all__ = ["SENSORS", "active_sensors", "apply_observed", "certainty_inputs", "context_layer",
-           "context_meta", "context_tier", "resolve_context"]
+__all__ = ["AREA_FEATURES", "SENSORS", "active_sensors", "apply_observed", "certainty_inputs",
+           "context_layer", "context_meta", "context_tier", "feature_certainty",
+           "resolve_context", "sensor_spacing"]
+
+#: Features that measure a cell's area, not a footprint-sized hazard: the radar's
+#: relief over its beam baseline (hundreds of m) and the camera's texture statistics
+#: (breakpoints fitted from training quantiles, not a hazard size). In the veto form
+#: they rank cells (the Eq. 9 base) but never veto one; every other feature vetoes
+#: with the certainty its sensor resolves the feature's hazard cause at.
+AREA_FEATURES = frozenset({"height", "radar_slope", "camera_roughness", "texture_gradient",
+                           "texture_spread", "shadow_fraction"})
 
 
 DEFAULT_RANGE_NORM = 0.5
@@ -181,3 +191,39 @@ def certainty_inputs(sensor: str, context: Mapping | None) -> dict:
         "incidence": 0.0 if inc is None else _fill(inc, 0.0),
         "range": _range_norm(context, sensor),
     }
+
+
+def sensor_spacing(context: Mapping | None, sensor: str):
+    """Ground sample spacing (m) of ``sensor``: a layer or a scalar; NaN where unknown.
+
+    The ``spacing_<sensor>`` aux layer (the onboard estimate per cell, NaN where
+    the sensor does not see the cell) when present; else the nadir spacing
+    :func:`~landsafe.terrain.resolvability.sensor_spacing_m` from
+    ``meta["altitude"]`` and ``meta["sensors"][sensor]`` (``fov_deg``, ``shape``);
+    NaN (nothing resolved) when neither is known.
+    """
+    layer = context_layer(context, f"spacing_{sensor}")
+    if layer is not None:
+        return np.asarray(layer, dtype=float)
+    meta = context_meta(context)
+    spec = (meta.get("sensors") or {}).get(sensor) or {}
+    if meta.get("altitude") is None or "shape" not in spec or not (
+            spec.get("fov_deg") or spec.get("scan_fov_deg")):
+        return math.nan
+    return sensor_spacing_m(sensor, float(meta["altitude"]), spec)
+
+
+def feature_certainty(feature: str, context: Mapping | None, lander=None):
+    """Certainty in [0, 1] that ``feature``'s sensor resolves its hazard cause (a layer or scalar).
+
+    ``resolution_certainty(FEATURE_SENSOR[f], FEATURE_CAUSE[f], spacing, lander)``
+    (:mod:`landsafe.terrain.resolvability`, the rule the truth's assessable masks
+    use); 0 for the area features, which never veto.
+    """
+    if feature in AREA_FEATURES:
+        return 0.0
+    sensor = FEATURE_SENSOR[feature]
+    if lander is None:
+        lander = (context or {}).get("lander")
+    return resolution_certainty(sensor, FEATURE_CAUSE[feature], sensor_spacing(context, sensor),
+                                lander)

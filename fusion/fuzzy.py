@@ -1,5 +1,23 @@
 """Fuzzy reasoning engine (paper section 4, Tables 4-8, Eq. 9), vectorised.
 
+Two forms (``form``): ``"printed"`` (the paper, below; the default of the
+``paper`` feature set) and ``"veto"`` (the default of the ``landsafe`` set).
+
+**Veto form.** Table 5's rule (a detected rock or crater makes a cell highly
+unsafe), applied per hazard cause by the sensors that resolve it. Every
+feature f has a safety s_f in [0, 1] from its own partition (``[veto]`` in
+``membership.toml``). A feature of the area (``AREA_FEATURES``: radar relief,
+camera texture) ranks cells: their mean is the base b (Eq. 9 with beta = 1
+per area feature; where a cell has none, the certainty-weighted mean of the
+other features, and the plain mean where nothing is resolved either). Every
+other feature vetoes with the certainty c_f in [0, 1] that its sensor
+resolves its cause (:func:`~landsafe.fusion.certainty.feature_certainty`:
+ground sample spacing against the hazard size, not Table 8's range bins):
+v = min_f [1 - c_f (1 - s_f)], and the score is ``min(b, v)``. An unresolved
+feature (c_f = 0) gives 1 and cannot veto; where nothing is resolved the score
+is the base; a resolved hazard (s_f = 0, c_f = 1) gives 0 whatever the other
+sensors say.
+
 Per sensor, the rule tables give a safety score (radar: Table 4, camera: Table 5,
 lidar: Table 6) and a certainty (radar and lidar: Table 7, camera: Table 8); the
 scores are fused by Eq. 9,
@@ -23,20 +41,30 @@ import numpy as np
 
 from landsafe.fusion._modelio import check_schema, read_model, write_model
 from landsafe.fusion.certainty import (
+    AREA_FEATURES,
     active_sensors,
     apply_observed,
     certainty_inputs,
     context_tier,
+    feature_certainty,
     resolve_context,
 )
-from landsafe.fusion.membership import load_membership, resolve_partition
+from landsafe.fusion.membership import BooleanPartition, load_membership, resolve_partition
+from landsafe.fusion.names import (
+    DEFAULT_FORM,
+    FEATURE_CAUSE,
+    FEATURE_SENSOR,
+    FEATURE_SETS,
+    FORMS,
+    check_feature_set,
+)
 from landsafe.fusion.rules import NORMS, load_rule_tables
 from landsafe.terrain.config import ConfigError
 
 __all__ = ["FuzzyEngine", "SAFETY_TABLES", "CERTAINTY_TABLES", "SENSOR_FEATURES"]
 
 SCHEMA = "landsafe.fusion.fuzzy"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 #: Safety rule table and certainty rule table of each sensor.
 SAFETY_TABLES = {"radar": "table4", "camera": "table5", "lidar": "table6"}
@@ -93,12 +121,22 @@ class FuzzyEngine:
         If False every sensor gets beta = 1 in Eq. 9.
     resolution : int
         Samples of the output universe for the centroid defuzzifier.
+    feature_set : {"paper", "landsafe"}
+        Which features each tier uses (``terrain.tables.FEATURE_SETS``).
+    form : {"printed", "veto"}, optional
+        Eq. 9 over the sensors (Tables 4-8) or the per-cause veto (module
+        docstring); default ``DEFAULT_FORM[feature_set]``.
+    tier_points : {tier: {variable: points}}, optional
+        Breakpoints fitted per tier (:meth:`fit_breakpoints`); they replace the
+        file's points of that variable in that tier.
     """
 
     def __init__(self, *, tnorm: str = "product", defuzz: str = "weighted",
                  rules: str = "reinterpreted", membership=None,
                  membership_overrides: Mapping | None = None, camera_mode: str | None = None,
-                 camera_points=None, use_certainty: bool = True, resolution: int = 101):
+                 camera_points=None, use_certainty: bool = True, resolution: int = 101,
+                 feature_set: str = "paper", form: str | None = None,
+                 tier_points: Mapping | None = None):
         if tnorm not in NORMS:
             raise ConfigError(f"tnorm: {tnorm!r} is not allowed; expected one of {sorted(NORMS)}")
         if defuzz not in ("weighted", "centroid"):
@@ -119,6 +157,12 @@ class FuzzyEngine:
                               "'quantile' or 'frame_quantile'")
         self.camera_mode = mode
         self.camera_points = None if camera_points is None else [float(v) for v in camera_points]
+        self.feature_set = check_feature_set(feature_set)
+        self.form = DEFAULT_FORM[self.feature_set] if form is None else form
+        if self.form not in FORMS:
+            raise ConfigError(f"form: {self.form!r} is not allowed; expected one of {FORMS}")
+        self.tier_points = {str(t): {v: [float(x) for x in p] for v, p in d.items()}
+                            for t, d in (tier_points or {}).items()}
         self.provenance: dict = {}
 
     # ------------------------------------------------------------------ config
@@ -145,14 +189,53 @@ class FuzzyEngine:
             self.provenance = dict(provenance)
         return self
 
+    def fit_breakpoints(self, variable: str, tier: int, values, *, quantiles=None):
+        """Breakpoints of ``variable`` in ``tier`` = quantiles of training ``values``.
+
+        ``quantiles`` default to the variable's ``quantiles`` in ``membership.toml``.
+        Equal quantiles (e.g. a feature that is 0 in most cells) are spread by a
+        millionth of the value range, so a value at the lowest quantile stays in
+        the first label. Returns the points (also stored in ``tier_points``).
+        """
+        v = np.asarray(values, dtype=float).ravel()
+        v = v[np.isfinite(v)]
+        if v.size == 0:
+            raise ConfigError(f"{variable}: no finite training values in tier {tier} to learn "
+                              "breakpoints from")
+        q = self.membership[variable]["quantiles"] if quantiles is None else quantiles
+        p = np.maximum.accumulate(np.quantile(v, np.asarray(q, dtype=float)))
+        eps = 1e-6 * max(float(np.ptp(v)), float(np.abs(v).max()), 1e-12)
+        for i in range(1, p.size):
+            p[i] = max(p[i], p[i - 1] + eps)
+        self.tier_points.setdefault(str(int(tier)), {})[variable] = p.tolist()
+        return p.tolist()
+
+    def veto_variable(self, feature: str) -> str:
+        """The membership variable whose partition gives ``feature``'s safety (veto form)."""
+        try:
+            return self.membership["veto"]["features"][feature]
+        except KeyError:
+            raise ConfigError(f"membership.veto.features: no variable for feature "
+                              f"{feature!r}") from None
+
     def partitions(self, context=None, features=None) -> dict:
-        """Membership partitions of every input variable, scaled for ``context["lander"]``."""
+        """Membership partitions of every input variable, scaled for ``context["lander"]``.
+
+        Points fitted for the context's tier (``tier_points``) replace the file's.
+        """
         lander = (context or {}).get("lander")
-        names = ("height", "slope", "lidar_roughness", "hazard", "reflectance", "incidence",
-                 "range", "sun_angle", "angular_motion")
-        parts = {n: resolve_partition(self.membership, n, lander) for n in names}
+        tier = str(context_tier(context, features)) if context or features else None
+        fitted = self.tier_points.get(tier, {})
+        names = ["height", "slope", "lidar_roughness", "hazard", "reflectance", "incidence",
+                 "range", "sun_angle", "angular_motion"]
+        if self.form == "veto":
+            names += [v for v in dict.fromkeys(self.membership["veto"]["features"].values())
+                      if v not in names and v != "camera_roughness"]
+        parts = {n: resolve_partition(self.membership, n, lander, points=fitted.get(n))
+                 for n in names}
         parts["camera_roughness"] = resolve_partition(
-            self.membership, "camera_roughness", lander, points=self._camera_points(features))
+            self.membership, "camera_roughness", lander,
+            points=fitted.get("camera_roughness") or self._camera_points(features))
         return parts
 
     def _camera_points(self, features):
@@ -197,9 +280,79 @@ class FuzzyEngine:
         parts = self.partitions(context) if parts is None else parts
         return self._evaluate(CERTAINTY_TABLES[sensor], certainty_inputs(sensor, context), parts)
 
+    def feature_safety(self, feature: str, x, parts: Mapping):
+        """Safety in [0, 1] of one feature from its own partition (veto form); NaN stays NaN."""
+        var = self.veto_variable(feature)
+        part = parts[var]
+        v = [float(a) for a in self.membership["veto"]["safety"][var]]
+        x = np.asarray(x, dtype=float)
+        if isinstance(part, BooleanPartition):
+            return v[0] + (v[1] - v[0]) * np.clip(x, 0.0, 1.0)
+        if len(v) != len(part.labels):
+            raise ConfigError(f"membership.veto.safety.{var}: {len(v)} values for "
+                              f"{len(part.labels)} labels")
+        acc = np.full(x.shape, v[0])
+        for j, r in enumerate(part.ramps(x)):
+            if v[j + 1] != v[j]:
+                acc = acc + (v[j + 1] - v[j]) * r
+        return acc
+
+    def veto_features(self, features: Mapping, context: Mapping | None, tier: int) -> list:
+        """The features of this set's tier that are given and whose sensor is active."""
+        active = set(active_sensors(context, tier))
+        return [f for f in FEATURE_SETS[self.feature_set][tier]
+                if features.get(f) is not None and FEATURE_SENSOR[f] in active]
+
+    def _veto_layers(self, features: Mapping, context: Mapping) -> dict:
+        tier = context_tier(context, features)
+        parts = self.partitions(context, features)
+        lander = context.get("lander")
+        shape = np.shape(next(iter(features.values())))
+        veto = np.ones(shape)
+        area = [np.zeros(shape), np.zeros(shape)]      # sum s, count   (area features)
+        resolved = [np.zeros(shape), np.zeros(shape)]  # sum c s, sum c (the others)
+        plain = [np.zeros(shape), np.zeros(shape)]     # sum s, count   (the others)
+        layers: dict = {}
+        for f in self.veto_features(features, context, tier):
+            s = self.feature_safety(f, features[f], parts)
+            ok = ~np.isnan(s)
+            s0 = np.where(ok, s, 0.0)
+            layers[f"s_{f}"] = s
+            if f in AREA_FEATURES:
+                area[0] += s0
+                area[1] += ok
+                continue
+            c = np.where(ok, np.broadcast_to(feature_certainty(f, context, lander), shape), 0.0)
+            v = 1.0 - c * (1.0 - s0)
+            veto = np.minimum(veto, v)
+            key = f"veto_{FEATURE_CAUSE[f]}"
+            layers[key] = v if key not in layers else np.minimum(layers[key], v)
+            layers[f"c_{f}"] = c
+            resolved[0] += c * s0
+            resolved[1] += c
+            plain[0] += s0
+            plain[1] += ok
+        with np.errstate(invalid="ignore", divide="ignore"):
+            base = np.where(area[1] > 0, area[0] / area[1],
+                            np.where(resolved[1] > 0, resolved[0] / resolved[1],
+                                     plain[0] / plain[1]))   # 0/0: no feature -> NaN
+        layers["base"] = base
+        layers["veto"] = veto
+        score = np.clip(np.minimum(base, veto), 0.0, 1.0)
+        layers["score"] = apply_observed(score, context)
+        return layers
+
     def assess_layers(self, features: Mapping, context: Mapping | None = None) -> dict:
-        """Score s_f plus every sensor's score ``s_<sensor>`` and certainty ``beta_<sensor>``."""
+        """Score s_f plus its layers.
+
+        Printed form: every sensor's score ``s_<sensor>`` and certainty
+        ``beta_<sensor>``. Veto form: every feature's safety ``s_<feature>`` and
+        certainty ``c_<feature>``, the per-cause vetoes ``veto_<cause>``, ``base``
+        and ``veto``.
+        """
         context = resolve_context(features, context)
+        if self.form == "veto":
+            return self._veto_layers(features, context)
         tier = context_tier(context, features)
         parts = self.partitions(context, features)
         shape = np.shape(next(iter(features.values())))
@@ -246,6 +399,7 @@ class FuzzyEngine:
             "use_certainty": self.use_certainty, "resolution": self.resolution,
             "camera_mode": self.camera_mode, "camera_points": self.camera_points,
             "membership": self.membership, "provenance": self.provenance,
+            "feature_set": self.feature_set, "form": self.form, "tier_points": self.tier_points,
         }
 
     @classmethod
@@ -254,7 +408,8 @@ class FuzzyEngine:
         eng = cls(tnorm=data["tnorm"], defuzz=data["defuzz"], rules=data["rules"],
                   membership=data["membership"], camera_mode=data["camera_mode"],
                   camera_points=data["camera_points"], use_certainty=data["use_certainty"],
-                  resolution=data["resolution"])
+                  resolution=data["resolution"], feature_set=data["feature_set"],
+                  form=data["form"], tier_points=data["tier_points"])
         eng.provenance = dict(data.get("provenance") or {})
         return eng
 

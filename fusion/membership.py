@@ -21,6 +21,7 @@ from landsafe.terrain.config import ConfigError
 from landsafe.terrain.lander import LanderSpec
 
 __all__ = [
+    "BooleanPartition",
     "DATA_DIR",
     "Partition",
     "lander_limits",

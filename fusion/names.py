@@ -10,19 +10,29 @@ from __future__ import annotations
 
 from landsafe.terrain.tables import (
     ALL_FEATURES,
+    DEFAULT_FEATURE_SET,
+    FEATURE_CAUSE,
     FEATURE_SENSOR,
+    FEATURE_SETS,
     FEATURES_BY_TIER,
     SENSORS,
     TIER_KEYS,
     TIER_SENSORS,
     TIERS,
+    check_feature_set,
     check_tier,
 )
 
 __all__ = [
     "ALL_FEATURES",
+    "CEILING",
+    "DEFAULT_FEATURE_SET",
+    "DEFAULT_FORM",
     "ENGINES",
+    "FEATURE_CAUSE",
     "FEATURE_SENSOR",
+    "FEATURE_SETS",
+    "FORMS",
     "FEATURES_BY_TIER",
     "FUSIONS",
     "SCORES",
@@ -30,12 +40,22 @@ __all__ = [
     "TIER_KEYS",
     "TIER_SENSORS",
     "TIERS",
+    "check_feature_set",
     "check_tier",
 ]
 
 #: The three reasoning engines of section 4 (fuzzy s_f, Bayes s_p, evidential s_e).
 ENGINES: tuple[str, ...] = ("fuzzy", "bayes", "evidential")
-#: Decision fusions: Eqs. 16-18 (min, max, weighted average) and the learned stacking.
-FUSIONS: tuple[str, ...] = ("min", "max", "avg", "learned")
+#: Decision fusions: Eqs. 16-18 (min, max, weighted average), the veto fusion (the
+#: weighted average unless an engine calls the cell highly unsafe, then the minimum)
+#: and the learned stacking.
+FUSIONS: tuple[str, ...] = ("min", "max", "avg", "veto", "learned")
+#: The gradient-boosted ceiling engine: reported beside the engines, never fused.
+CEILING = "ceiling"
 #: Every per-cell safety score the onboard chain produces, in report order.
-SCORES: tuple[str, ...] = ENGINES + FUSIONS
+SCORES: tuple[str, ...] = ENGINES + FUSIONS + (CEILING,)
+#: The engines' form per feature set: ``printed`` (Eq. 9 over sensors, Dempster over
+#: sensors, Table 7-8 certainty) reproduces the paper; ``veto`` lets the sensors that
+#: resolve a hazard decide it (:mod:`landsafe.fusion.fuzzy`, ``evidential``).
+DEFAULT_FORM: dict[str, str] = {"paper": "printed", "landsafe": "veto"}
+FORMS: tuple[str, ...] = ("printed", "veto")
