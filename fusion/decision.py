@@ -4,7 +4,12 @@
 grid. NaN means "this engine has no assessment here" and is skipped cell by
 cell: min / max over the engines present (Eqs. 16, 17), the weighted average
 over the engines present with their weights renormalised to sum to 1 (Eq. 18);
-a cell with no engine is NaN. A fourth, learned fusion (logistic stacking fitted
+a cell with no engine is NaN. The **veto** fusion (``method="veto"``) is the
+weighted average (Eq. 18) unless some engine calls the cell highly unsafe
+(score < :data:`HUNSAFE_CALL` = 1/6, below the midpoint of the HUNSAFE and
+MUNSAFE centres 0 and 1/3), and then the minimum (Eq. 16): one engine's
+resolved hazard is not averaged away, and elsewhere the engines still vote.
+It is monotone: lowering any engine's score never raises it. A learned fusion (logistic stacking fitted
 on validation cells) is ``method="learned"`` with ``model=LearnedFusion``.
 """
 
@@ -19,7 +24,10 @@ from landsafe.fusion._modelio import check_schema, read_model, write_model
 from landsafe.fusion.names import ENGINES
 from landsafe.terrain.config import ConfigError, LandsafeError
 
-__all__ = ["DEFAULT_WEIGHTS", "ENGINES", "LearnedFusion", "decision_fusion"]
+__all__ = ["DEFAULT_WEIGHTS", "ENGINES", "HUNSAFE_CALL", "LearnedFusion", "decision_fusion"]
+
+#: An engine score below this calls the cell highly unsafe (the veto fusion's switch).
+HUNSAFE_CALL = 1.0 / 6.0
 
 #: Eq. 18 with w_f = w_p = w_e = 1/3 (the paper's equal setting).
 DEFAULT_WEIGHTS = {"fuzzy": 1.0 / 3.0, "bayes": 1.0 / 3.0, "evidential": 1.0 / 3.0}
@@ -45,9 +53,10 @@ def decision_fusion(scores: Mapping, method: str = "avg", weights: Mapping | Non
     Parameters
     ----------
     scores : mapping engine name -> array (ny, nx)
-    method : {"min", "max", "avg", "learned"}
-        Eq. 16 (conservative), Eq. 17 (aggressive), Eq. 18 (weighted average), or
-        the learned stacking ``model``.
+    method : {"min", "max", "avg", "veto", "learned"}
+        Eq. 16 (conservative), Eq. 17 (aggressive), Eq. 18 (weighted average), the
+        veto fusion (avg, or min where an engine scores < HUNSAFE_CALL), or the
+        learned stacking ``model``.
     weights : mapping engine name -> float >= 0, optional
         For ``avg``; default 1/3 each (engines without a weight get 0 when weights
         are given). Renormalised per cell over the engines present.
@@ -58,6 +67,9 @@ def decision_fusion(scores: Mapping, method: str = "avg", weights: Mapping | Non
         if model is None:
             raise ConfigError("method: 'learned' needs model=LearnedFusion(...).fit(...)")
         return model.predict(scores)
+    if method == "veto":
+        lo = decision_fusion(scores, "min")
+        return np.where(lo < HUNSAFE_CALL, lo, decision_fusion(scores, "avg", weights))
     names, s = _stack(scores)
     present = np.isfinite(s)
     anyp = present.any(axis=0)
@@ -79,8 +91,8 @@ def decision_fusion(scores: Mapping, method: str = "avg", weights: Mapping | Non
         anyp &= den > 0
         out = num / np.where(den > 0, den, 1.0)
     else:
-        raise ConfigError(f"method: {method!r} is not allowed; expected 'min', 'max', 'avg' "
-                          "or 'learned'")
+        raise ConfigError(f"method: {method!r} is not allowed; expected 'min', 'max', 'avg', "
+                          "'veto' or 'learned'")
     return np.where(anyp, out, np.nan)
 
 

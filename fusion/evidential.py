@@ -8,7 +8,24 @@ sensor's reliability, and the sensors are combined by Dempster's rule (Eq. 14).
 The score is the pignistic probability BetP(safe) = m(safe) + m(Theta)/2 by
 default. The printed Eq. 15, s_e = 1 - [m(unsafe) + m(safe)]/2 = (1 + m(Theta))/2,
 is available as ``score="eq15"``: it ignores which way the evidence points (see
-DESIGN.md and the tests).
+DESIGN.md and the tests). That is the ``printed`` form (Dempster over sensors,
+Table 7-8 certainty; default of the ``paper`` feature set).
+
+**Veto form** (``form="veto"``, default of the ``landsafe`` set). Each hazard
+cause c (slope, roughness, rock, crater) has its own frame {absent, present};
+the area evidence (``AREA_FEATURES``) is one more frame. Every feature gives a
+mass on its cause's frame (``[veto]`` in ``evidential.toml``), discounted by
+``reliability[sensor] x c_f``, the certainty that the sensor resolves the cause
+(:func:`~landsafe.fusion.certainty.feature_certainty`; 1 for area features), so
+an unresolved feature is vacuous. The masses of one frame are combined by
+Dempster's rule. A cell is safe iff every cause is absent: on the product frame
+of the (independent) causes, the conjunctive combination of the cylindrical
+extensions has no conflict and its plausibility of "all absent" is the product
+``Pl(safe) = prod_c (1 - m_c(present))`` (``score="pl"``, the default): a vacuous
+cause gives 1 (cannot veto), a resolved hazard ~0 (vetoes). ``score="betp"``
+gives the pignistic probability of the same product frame, which also
+factorises, ``prod_c (m_c(absent) + m_c(Theta) / 2)`` (each ignorant cause
+halves it).
 """
 
 from __future__ import annotations
@@ -19,10 +36,17 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from landsafe.fusion.certainty import active_sensors, apply_observed, context_tier, resolve_context
+from landsafe.fusion.certainty import (
+    AREA_FEATURES,
+    active_sensors,
+    apply_observed,
+    context_tier,
+    feature_certainty,
+    resolve_context,
+)
 from landsafe.fusion.fuzzy import FuzzyEngine, _sensor_features
 from landsafe.fusion.membership import DATA_DIR
-from landsafe.fusion.names import SENSORS
+from landsafe.fusion.names import DEFAULT_FORM, FEATURE_CAUSE, FEATURE_SENSOR, FORMS, SENSORS
 from landsafe.terrain.config import ConfigError, LandsafeError
 
 __all__ = ["EvidentialEngine", "dempster_combine", "discount", "VACUOUS"]
@@ -191,17 +215,31 @@ class EvidentialEngine:
     mapping : path or mapping, optional
         Replaces ``fusion/data/evidential.toml``.
     fuzzy : FuzzyEngine, optional
-        Supplies the membership partitions and certainties (default ``FuzzyEngine()``).
+        Supplies the membership partitions and certainties (default ``FuzzyEngine()``),
+        and the feature set (its ``feature_set``).
+    form : {"printed", "veto"}, optional
+        Dempster over sensors or the per-cause veto (module docstring); default
+        ``DEFAULT_FORM[fuzzy.feature_set]``.
+
+    ``score``: printed form ``"betp"`` (default) or ``"eq15"``; veto form ``"pl"``
+    (default) or ``"betp"`` (None picks the form's default).
     """
 
-    def __init__(self, *, score: str = "betp", reliability: Mapping | None = None,
-                 use_certainty: bool = True, mapping=None, fuzzy: FuzzyEngine | None = None):
-        if score not in ("betp", "eq15"):
-            raise ConfigError(f"score: {score!r} is not allowed; expected 'betp' or 'eq15'")
+    def __init__(self, *, score: str | None = None, reliability: Mapping | None = None,
+                 use_certainty: bool = True, mapping=None, fuzzy: FuzzyEngine | None = None,
+                 form: str | None = None):
+        self.fuzzy = fuzzy if fuzzy is not None else FuzzyEngine()
+        self.form = DEFAULT_FORM[self.fuzzy.feature_set] if form is None else form
+        if self.form not in FORMS:
+            raise ConfigError(f"form: {self.form!r} is not allowed; expected one of {FORMS}")
+        allowed = ("betp", "eq15") if self.form == "printed" else ("pl", "betp")
+        score = allowed[0] if score is None else score
+        if score not in allowed:
+            raise ConfigError(f"score: {score!r} is not allowed in the {self.form} form; "
+                              f"expected one of {allowed}")
         self.score = score
         self.use_certainty = bool(use_certainty)
         self.mapping = _load_mapping(mapping)
-        self.fuzzy = fuzzy if fuzzy is not None else FuzzyEngine()
         self.reliability = {s: float(self.mapping[s]["reliability"]) for s in SENSORS}
         for s, r in (reliability or {}).items():
             if s not in self.reliability or not 0.0 <= float(r) <= 1.0:
@@ -227,13 +265,55 @@ class EvidentialEngine:
             unsafe = fu if unsafe is None else np.maximum(unsafe, fu)  # one hazard suffices
         return safe, unsafe, 1.0 - safe - unsafe
 
+    def _veto_layers(self, features: Mapping, context: Mapping) -> dict:
+        tier = context_tier(context, features)
+        fz = self.fuzzy
+        parts = fz.partitions(context, features)
+        lander = context.get("lander")
+        shape = np.shape(next(iter(features.values())))
+        groups: dict = {}
+        seen = np.zeros(shape, dtype=bool)
+        for f in fz.veto_features(features, context, tier):
+            var = fz.veto_variable(f)
+            try:
+                table = self.mapping["veto"][var]
+            except KeyError:
+                raise ConfigError(f"evidential mapping: veto.{var} missing (feature "
+                                  f"{f!r})") from None
+            ma, mp = _feature_mass(parts[var], table, features[f])
+            seen |= ~np.isnan(ma)
+            r = self.reliability[FEATURE_SENSOR[f]]
+            group = "area" if f in AREA_FEATURES else FEATURE_CAUSE[f]
+            if group != "area" and self.use_certainty:
+                r = r * np.broadcast_to(feature_certainty(f, context, lander), shape)
+            da, dp = r * ma, r * mp                       # Shafer discounting
+            groups.setdefault(group, []).append((da, dp, 1.0 - da - dp))  # NaN -> vacuous
+        layers: dict = {}
+        score = np.ones(shape)
+        m_theta = np.ones(shape)
+        conflict = np.zeros(shape)
+        for g, planes in groups.items():
+            ma, mp, mt, k = _combine_planes(planes)
+            layers[f"m_present_{g}"] = mp
+            score = score * ((1.0 - mp) if self.score == "pl" else (ma + 0.5 * mt))
+            m_theta = m_theta * mt
+            conflict = np.maximum(conflict, k)
+        layers.update({"m_theta": m_theta, "conflict": conflict})
+        layers["score"] = apply_observed(np.where(seen, np.clip(score, 0.0, 1.0), np.nan),
+                                         context)
+        return layers
+
     def assess_layers(self, features: Mapping, context: Mapping | None = None) -> dict:
         """``score``, ``m_safe``, ``m_unsafe``, ``m_theta``, ``conflict`` layers (ny, nx).
 
         Cells no sensor observed are vacuous (m_theta = 1); ``score`` is NaN there
-        (no evidence at all), like the other engines.
+        (no evidence at all), like the other engines. Veto form: ``score``,
+        ``m_present_<cause>`` (and ``m_present_area``), ``m_theta`` (product of the
+        causes' ignorance) and ``conflict`` (the largest within a cause).
         """
         context = resolve_context(features, context)
+        if self.form == "veto":
+            return self._veto_layers(features, context)
         tier = context_tier(context, features)
         parts = self.fuzzy.partitions(context, features)
         shape = np.shape(next(iter(features.values())))
