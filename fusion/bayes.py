@@ -12,16 +12,32 @@ marginalised out: their log-likelihood term is dropped in that cell, which is
 exact for naive Bayes (the marginal of a product over one factor integrates that
 factor to 1). Models persist as JSON, never pickle.
 
+Two fixes of the paper's naive Bayes, both recorded in the model:
+
+* **No duplicated evidence**: a feature whose training values correlate with an
+  earlier one (feature order) by ``|r| > max_correlation`` (0.95) is dropped
+  (``dropped``: feature -> [kept feature, r]); f6 and f2 at tier 3 are one
+  measurement (r = 0.994) and would otherwise count twice.
+* **Heavy tails**: a Gaussian feature that is nonnegative in training and has a
+  skewness > ``max_skew`` (1) is modelled as ``log1p(x / scale)``, ``scale`` =
+  the median of its positive training values (``transforms``: feature ->
+  {"kind": "log1p", "scale"}).
+
+``fit`` takes ``sample_weight`` (the area tiers' training targets give every
+cell twice, safe and unsafe, weighted by its safe / unsafe area fraction,
+:mod:`landsafe.datasets.evaluation.targets`): weighted counts, means and
+variances (as ``GaussianNB.fit(..., sample_weight)``).
+
 JSON layout of one tier (``BayesEngine.save``)::
 
-    {"schema": "landsafe.fusion.bayes", "schema_version": 1, "tier": 3,
+    {"schema": "landsafe.fusion.bayes", "schema_version": 2, "tier": 3,
      "features": ["height", ...], "kinds": {"height": "gaussian", "rocks": "bernoulli"},
      "classes": [0, 1], "class_names": ["unsafe", "safe"],
      "class_count": [n0, n1], "class_prior": [p0, p1],
      "var_smoothing": 1e-9, "epsilon": ..., "alpha": 1.0, "all_missing": "nan",
      "gaussian": {"height": {"theta": [mu0, mu1], "var": [v0, v1], "count": [...]}},
      "bernoulli": {"rocks": {"p": [P(f=1|unsafe), P(f=1|safe)], "count": [...]}},
-     "provenance": {...}}
+     "used": [...], "dropped": {...}, "transforms": {...}, "provenance": {...}}
 
 and of the container (``TieredBayes.save``)::
 
@@ -41,7 +57,7 @@ import numpy as np
 
 from landsafe.fusion._modelio import check_schema, read_model, write_model
 from landsafe.fusion.certainty import apply_observed, context_tier, resolve_context
-from landsafe.fusion.names import FEATURES_BY_TIER, check_tier
+from landsafe.fusion.names import FEATURE_SETS, FEATURES_BY_TIER, check_feature_set, check_tier
 from landsafe.terrain.config import ConfigError, LandsafeError
 
 __all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
@@ -49,7 +65,7 @@ __all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
 
 SCHEMA = "landsafe.fusion.bayes"
 TIERED_SCHEMA = "landsafe.fusion.tiered_bayes"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 BOOLEAN_FEATURES = ("craters", "rocks")
 
@@ -86,6 +102,16 @@ def _as_matrix(X, names) -> tuple[np.ndarray, tuple]:
     return X, (X.shape[0],)
 
 
+def _wvar(v, w):
+    """Weighted (ML) variance of the finite entries of ``v``."""
+    ok = np.isfinite(v)
+    v, w = v[ok], w[ok]
+    if v.size == 0 or w.sum() <= 0:
+        return 0.0
+    m = np.average(v, weights=w)
+    return float(np.average((v - m) ** 2, weights=w))
+
+
 class BayesEngine:
     """Gaussian/Bernoulli naive Bayes for one tier, sklearn-style.
 
@@ -101,6 +127,12 @@ class BayesEngine:
     all_missing : {"nan", "prior"}
         Score where every feature is missing: NaN (default, "no assessment") or the
         class prior (the exact marginal).
+    feature_set : {"paper", "landsafe"}
+        The set whose tier features are used unless ``features`` is given.
+    max_correlation : float or None
+        Drop a feature correlating above this with an earlier one (None: keep all).
+    max_skew : float or None
+        Log-transform nonnegative Gaussian features more skewed than this (None: never).
 
     Attributes
     ----------
@@ -112,13 +144,21 @@ class BayesEngine:
     """
 
     def __init__(self, tier: int = 3, *, features=None, var_smoothing: float = 1e-9,
-                 alpha: float = 1.0, all_missing: str = "nan"):
+                 alpha: float = 1.0, all_missing: str = "nan", feature_set: str = "paper",
+                 max_correlation: float | None = 0.95, max_skew: float | None = 1.0):
         check_tier(tier, "BayesEngine tier")
         if all_missing not in ("nan", "prior"):
             raise ConfigError(f"all_missing: {all_missing!r} is not allowed; expected 'nan' "
                               "or 'prior'")
         self.tier = int(tier)
-        self.features = tuple(features) if features is not None else TIER_FEATURES[self.tier]
+        self.feature_set = check_feature_set(feature_set)
+        self.features = (tuple(features) if features is not None
+                         else FEATURE_SETS[self.feature_set][self.tier])
+        self.max_correlation = None if max_correlation is None else float(max_correlation)
+        self.max_skew = None if max_skew is None else float(max_skew)
+        self.used = self.features
+        self.dropped: dict = {}
+        self.transforms: dict = {}
         self.var_smoothing = float(var_smoothing)
         self.alpha = float(alpha)
         self.all_missing = all_missing
@@ -128,8 +168,9 @@ class BayesEngine:
     def kinds(self) -> dict:
         return {f: ("bernoulli" if f in BOOLEAN_FEATURES else "gaussian") for f in self.features}
 
-    def fit(self, X, y, *, provenance: Mapping | None = None) -> BayesEngine:
-        """Fit by maximum likelihood from training cells.
+    def fit(self, X, y, *, sample_weight=None,
+            provenance: Mapping | None = None) -> BayesEngine:
+        """Fit by weighted maximum likelihood from training cells.
 
         Parameters
         ----------
@@ -137,6 +178,8 @@ class BayesEngine:
             NaN = missing; each feature is fitted on the cells where it is present.
         y : array (n,) or the mapping's shape
             Cell labels, 1/True = safe, 0/False = unsafe; NaN labels are dropped.
+        sample_weight : array (n,), optional
+            Nonnegative row weights (default 1).
         provenance : mapping, optional
             Stored in the JSON (training set, split, seed, ...).
         """
@@ -144,32 +187,38 @@ class BayesEngine:
         y = np.asarray(y, dtype=float).reshape(-1)
         if y.shape[0] != X.shape[0]:
             raise LandsafeError(f"y: {y.shape[0]} labels for {X.shape[0]} cells")
-        keep = np.isfinite(y)
-        X, y = X[keep], y[keep].astype(int)
+        w = (np.ones(y.size) if sample_weight is None
+             else np.asarray(sample_weight, dtype=float).reshape(-1))
+        if w.shape != y.shape or not np.all(np.isfinite(w) & (w >= 0)):
+            raise LandsafeError(f"sample_weight: expected {y.size} finite weights >= 0")
+        keep = np.isfinite(y) & (w > 0)
+        X, y, w = X[keep], y[keep].astype(int), w[keep]
         if not np.isin(y, (0, 1)).all():
             raise LandsafeError("y: labels must be 0 (unsafe) or 1 (safe)")
-        count = np.array([(y == 0).sum(), (y == 1).sum()], dtype=float)
+        count = np.array([w[y == 0].sum(), w[y == 1].sum()], dtype=float)
         if (count == 0).any():
-            raise LandsafeError(f"y: both classes needed to fit; got {int(count[0])} unsafe "
-                                f"and {int(count[1])} safe cells")
+            raise LandsafeError(f"y: both classes needed to fit; got weight {count[0]:g} "
+                                f"unsafe and {count[1]:g} safe")
+        self._select(X)
+        cols = {f: self._transform(f, X[:, self.features.index(f)]) for f in self.used}
         self.classes_ = np.array([0, 1])
         self.class_count_ = count
         self.class_prior_ = count / count.sum()
-        gauss = [j for j, f in enumerate(self.features) if self.kinds[f] == "gaussian"]
-        variances = [np.nanvar(X[:, j]) for j in gauss if np.isfinite(X[:, j]).any()]
+        variances = [_wvar(c, w) for f, c in cols.items()
+                     if self.kinds[f] == "gaussian" and np.isfinite(c).any()]
         self.epsilon_ = self.var_smoothing * (max(variances) if variances else 0.0)
         self.theta_, self.var_, self.prob_, self.feature_count_ = {}, {}, {}, {}
-        for j, f in enumerate(self.features):
-            col = X[:, j]
+        for f, col in cols.items():
             th, va, pr, cnt = np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)
             for c in (0, 1):
-                v = col[(y == c) & np.isfinite(col)]
-                cnt[c] = v.size
+                sel = (y == c) & np.isfinite(col)
+                v, wc = col[sel], w[sel]
+                cnt[c] = wc.sum()
                 if self.kinds[f] == "gaussian":
-                    th[c] = v.mean() if v.size else 0.0
-                    va[c] = (v.var() if v.size else 0.0) + self.epsilon_
+                    th[c] = np.average(v, weights=wc) if cnt[c] > 0 else 0.0
+                    va[c] = (_wvar(v, wc) if cnt[c] > 0 else 0.0) + self.epsilon_
                 else:
-                    pr[c] = ((v > 0).sum() + self.alpha) / (v.size + 2.0 * self.alpha)
+                    pr[c] = (wc[v > 0].sum() + self.alpha) / (cnt[c] + 2.0 * self.alpha)
             self.feature_count_[f] = cnt
             if self.kinds[f] == "gaussian":
                 if (cnt == 0).any() or (va <= 0).any():
@@ -181,6 +230,43 @@ class BayesEngine:
         self.provenance = dict(provenance or {})
         return self
 
+    def _select(self, X):
+        """Choose ``used`` (drop near-duplicates) and ``transforms`` from training X."""
+        self.dropped, self.transforms, used = {}, {}, []
+        for j, f in enumerate(self.features):
+            x = X[:, j]
+            dup = None
+            if self.max_correlation is not None:
+                for g in used:
+                    z = X[:, self.features.index(g)]
+                    ok = np.isfinite(x) & np.isfinite(z)
+                    if ok.sum() > 2 and x[ok].std() > 0 and z[ok].std() > 0:
+                        r = float(np.corrcoef(x[ok], z[ok])[0, 1])
+                        if abs(r) > self.max_correlation:
+                            dup = [g, r]
+                            break
+            if dup is not None:
+                self.dropped[f] = dup
+                continue
+            used.append(f)
+            v = x[np.isfinite(x)]
+            if (self.max_skew is not None and self.kinds[f] == "gaussian" and v.size > 2
+                    and v.min() >= 0 and v.std() > 0):
+                skew = float(np.mean((v - v.mean()) ** 3) / v.std() ** 3)
+                if skew > self.max_skew:
+                    pos = v[v > 0]
+                    self.transforms[f] = {"kind": "log1p", "scale": float(np.median(pos)),
+                                          "skew": skew}
+        self.used = tuple(used)
+
+    def _transform(self, f, x):
+        """Feature ``f`` as modelled (``log1p(max(x, 0) / scale)`` where transformed)."""
+        t = self.transforms.get(f)
+        x = np.asarray(x, dtype=float)
+        if t is None:
+            return x
+        return np.log1p(np.maximum(x, 0.0) / t["scale"])
+
     def _check_fitted(self):
         if not hasattr(self, "class_prior_"):
             raise LandsafeError("BayesEngine: not fitted (call fit or load)")
@@ -191,8 +277,8 @@ class BayesEngine:
         X, shape = _as_matrix(X, self.features)
         jll = np.tile(np.log(self.class_prior_), (X.shape[0], 1))
         n_present = np.zeros(X.shape[0], dtype=int)
-        for j, f in enumerate(self.features):
-            x = X[:, j]
+        for f in self.used:
+            x = self._transform(f, X[:, self.features.index(f)])
             ok = np.isfinite(x)
             if not ok.any():
                 continue
@@ -224,7 +310,7 @@ class BayesEngine:
         ``(l0, l1)`` for f = 0 / f = 1."""
         self._check_fitted()
         out = {}
-        for f in self.features:
+        for f in self.used:
             if f in self.theta_:
                 (t0, t1), (v0, v1) = self.theta_[f], self.var_[f]
                 out[f] = ("gaussian", 0.5 * (1.0 / v0 - 1.0 / v1), t1 / v1 - t0 / v0,
@@ -245,7 +331,7 @@ class BayesEngine:
         if not isinstance(features, Mapping):
             X, _ = _as_matrix(features, self.features)
             features = {f: X[:, j] for j, f in enumerate(self.features)}
-        present = [f for f in self.features if features.get(f) is not None]
+        present = [f for f in self.used if features.get(f) is not None]
         if not present:
             raise LandsafeError(f"features: none of {list(self.features)} given")
         shape = np.shape(features[present[0]])
@@ -254,7 +340,7 @@ class BayesEngine:
         for f, terms in self.log_odds_terms().items():
             if features.get(f) is None:
                 continue            # feature absent everywhere: marginalised out
-            x = np.asarray(features[f], dtype=float)
+            x = self._transform(f, features[f])
             ok = ~np.isnan(x)
             if terms[0] == "gaussian":
                 _, a, b, c = terms
@@ -290,6 +376,9 @@ class BayesEngine:
             "class_prior": self.class_prior_.tolist(),
             "var_smoothing": self.var_smoothing, "epsilon": self.epsilon_,
             "alpha": self.alpha, "all_missing": self.all_missing,
+            "feature_set": self.feature_set, "max_correlation": self.max_correlation,
+            "max_skew": self.max_skew, "used": list(self.used), "dropped": self.dropped,
+            "transforms": self.transforms,
             "gaussian": {f: {"theta": self.theta_[f].tolist(), "var": self.var_[f].tolist(),
                              "count": self.feature_count_[f].tolist()} for f in self.theta_},
             "bernoulli": {f: {"p": self.prob_[f].tolist(),
@@ -303,7 +392,12 @@ class BayesEngine:
         try:
             eng = cls(data["tier"], features=data["features"],
                       var_smoothing=data["var_smoothing"], alpha=data["alpha"],
-                      all_missing=data.get("all_missing", "nan"))
+                      all_missing=data.get("all_missing", "nan"),
+                      feature_set=data["feature_set"], max_correlation=data["max_correlation"],
+                      max_skew=data["max_skew"])
+            eng.used = tuple(data["used"])
+            eng.dropped = {f: list(v) for f, v in data["dropped"].items()}
+            eng.transforms = {f: dict(v) for f, v in data["transforms"].items()}
             eng.classes_ = np.array([0, 1])
             eng.class_count_ = np.asarray(data["class_count"], float)
             eng.class_prior_ = np.asarray(data["class_prior"], float)
@@ -315,7 +409,7 @@ class BayesEngine:
                                   (data["gaussian"], data["bernoulli"]) for f, v in d.items()}
         except KeyError as exc:
             raise ConfigError(f"bayes model: key {exc.args[0]!r} missing") from None
-        missing = [f for f in eng.features if f not in eng.theta_ and f not in eng.prob_]
+        missing = [f for f in eng.used if f not in eng.theta_ and f not in eng.prob_]
         if missing:
             raise ConfigError(f"bayes model: features {missing} have no parameters")
         eng.provenance = dict(data.get("provenance") or {})
@@ -346,10 +440,10 @@ class TieredBayes:
         self.provenance: dict = {}
 
     def fit(self, data: Mapping, *, provenance: Mapping | None = None) -> TieredBayes:
-        """``data`` maps tier -> (X, y) as :meth:`BayesEngine.fit` takes them."""
-        for tier, (X, y) in data.items():
+        """``data`` maps tier -> (X, y) or (X, y, sample_weight) as :meth:`BayesEngine.fit`."""
+        for tier, (X, y, *w) in data.items():
             self.models[int(tier)] = BayesEngine(int(tier), **self.engine_options).fit(
-                X, y, provenance=provenance)
+                X, y, sample_weight=w[0] if w else None, provenance=provenance)
         self.provenance = dict(provenance or {})
         return self
 
