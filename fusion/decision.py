@@ -9,8 +9,8 @@ weighted average (Eq. 18) unless some engine calls the cell highly unsafe
 (score < :data:`HUNSAFE_CALL` = 1/6, below the midpoint of the HUNSAFE and
 MUNSAFE centres 0 and 1/3), and then the minimum (Eq. 16): one engine's
 resolved hazard is not averaged away, and elsewhere the engines still vote.
-It is monotone: lowering any engine's score never raises it. A learned fusion (logistic stacking fitted
-on validation cells) is ``method="learned"`` with ``model=LearnedFusion``.
+It is monotone: lowering any engine's score never raises it. A learned fusion
+(logistic stacking fitted on validation cells) is ``method="learned"`` with ``model=LearnedFusion``.
 """
 
 from __future__ import annotations

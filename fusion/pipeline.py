@@ -1,12 +1,15 @@
 """The whole onboard chain for one frame: features, three engines, decision fusion.
 
 :class:`OnboardPipeline` runs features (:func:`~landsafe.fusion.features.extract_features`,
-paper section 3) -> the fuzzy (Eq. 9), naive-Bayes (Eq. 13) and Dempster-Shafer
-(Eqs. 14-15) engines -> decision fusion min / max / avg (Eqs. 16-18) and the
-learned stacking. It reads only what a spacecraft has: the sensor arrays, the
-onboard frame meta and the lander spec; never ground truth.
+paper section 3, for the pipeline's feature set) -> the fuzzy (Eq. 9 or veto),
+naive-Bayes (Eq. 13) and Dempster-Shafer (Eqs. 14-15 or veto) engines -> decision
+fusion min / max / avg (Eqs. 16-18), veto and the learned stacking; beside them
+the ceiling engine (gradient boosting, never fused). It reads only what a
+spacecraft has: the sensor arrays, the onboard frame meta and the lander spec;
+never ground truth.
 
->>> pipeline = OnboardPipeline.from_model(load_model("build/models/small.json"))
+>>> pipeline = OnboardPipeline.from_model(load_model("build/models/small.json"))  # default set
+>>> paper = OnboardPipeline.from_model(load_model("build/models/small.json"), "paper")
 >>> out = pipeline.run(observation, meta, grid, lander)
 >>> out.scores["min"]            # (ny, nx), NaN outside out.observed
 """
@@ -20,12 +23,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from landsafe.fusion.bayes import TieredBayes
+from landsafe.fusion.ceiling import CeilingEngine
 from landsafe.fusion.decision import LearnedFusion, decision_fusion
 from landsafe.fusion.evidential import EvidentialEngine
 from landsafe.fusion.features import FeatureSet, extract_features
 from landsafe.fusion.fuzzy import FuzzyEngine
-from landsafe.fusion.model import check_model
-from landsafe.fusion.names import ENGINES, TIER_SENSORS
+from landsafe.fusion.model import feature_set_model
+from landsafe.fusion.names import DEFAULT_FEATURE_SET, ENGINES, TIER_SENSORS, check_feature_set
 from landsafe.terrain.config import ConfigError
 from landsafe.terrain.lander import LanderSpec
 
@@ -36,11 +40,13 @@ __all__ = ["OnboardPipeline", "PipelineOutput"]
 class PipelineOutput:
     """Everything the onboard pipeline made for one frame.
 
-    ``features`` are the tier's Table 3 features (FeatureSet: ``.aux``,
-    ``.observed``, detections); ``scores`` maps every engine and fusion (fuzzy,
-    bayes, evidential, min, max, avg, learned) to a ``(ny, nx)`` grid, NaN
-    outside ``observed``; ``layers`` holds the evidential ``m_theta`` and
-    ``conflict`` and the fuzzy per-sensor scores; ``timings`` seconds per stage.
+    ``features`` are the tier's features of the pipeline's feature set
+    (FeatureSet: ``.aux``, ``.observed``, detections); ``scores`` maps every
+    score of ``SCORES`` (fuzzy, bayes, evidential, min, max, avg, veto, learned,
+    ceiling) to a ``(ny, nx)`` grid, NaN outside ``observed`` (ceiling NaN
+    without a ceiling model); ``layers`` holds the evidential ``m_theta`` and
+    ``conflict`` and the fuzzy engine's layers (``fuzzy_*``); ``timings``
+    seconds per stage.
     """
 
     tier: int
@@ -75,48 +81,62 @@ class OnboardPipeline:
         Per-tier stacking; a tier without one falls back to ``avg``.
     weights : {engine: float}, optional
         Eq. 18 weights (default 1/3 each).
+    ceiling : CeilingEngine, optional
+        The ceiling score (NaN without one).
+    feature_set : {"paper", "landsafe"}
+        The features :meth:`extract` computes; default the fuzzy engine's.
     """
 
     def __init__(self, *, fuzzy, bayes, evidential, learned: Mapping | None = None,
-                 weights: Mapping | None = None):
+                 weights: Mapping | None = None, ceiling: CeilingEngine | None = None,
+                 feature_set: str | None = None):
         self.fuzzy = fuzzy
         self.bayes = bayes
         self.evidential = evidential
         self.learned = {int(k): v for k, v in (learned or {}).items()}
         self.weights = dict(weights) if weights else None
+        self.ceiling = ceiling
+        self.feature_set = check_feature_set(
+            feature_set or getattr(fuzzy, "feature_set", DEFAULT_FEATURE_SET))
 
     # construction ----------------------------------------------------------------------
     @classmethod
-    def default(cls, bayes=None) -> OnboardPipeline:
-        """Untrained engines (default fuzzy tables; an empty Bayes unless given one)."""
-        fuzzy = FuzzyEngine()
-        return cls(fuzzy=fuzzy, bayes=bayes or TieredBayes(),
-                   evidential=EvidentialEngine(fuzzy=fuzzy))
+    def default(cls, bayes=None, *, feature_set: str = DEFAULT_FEATURE_SET) -> OnboardPipeline:
+        """Untrained engines of ``feature_set`` in its default form (an empty Bayes unless
+        given one)."""
+        fuzzy = FuzzyEngine(feature_set=feature_set)
+        return cls(fuzzy=fuzzy, bayes=bayes or TieredBayes(feature_set=feature_set),
+                   evidential=EvidentialEngine(fuzzy=fuzzy), feature_set=feature_set)
 
     @classmethod
-    def from_model(cls, model: Mapping) -> OnboardPipeline:
-        """The pipeline of a model dict (:func:`~landsafe.fusion.model.load_model`)."""
-        check_model(model)
-        fuzzy = FuzzyEngine.from_dict(model["fuzzy"])
-        ev = model.get("evidential") or {}
-        evidential = EvidentialEngine(score=ev.get("score", "betp"),
+    def from_model(cls, model: Mapping, feature_set: str | None = None) -> OnboardPipeline:
+        """The pipeline of one feature set of a model dict (None: the model's default set).
+
+        ``model`` as :func:`~landsafe.fusion.model.load_model` returns it.
+        """
+        name, part = feature_set_model(model, feature_set)
+        fuzzy = FuzzyEngine.from_dict(part["fuzzy"])
+        ev = part["evidential"]
+        evidential = EvidentialEngine(form=ev.get("form"), score=ev.get("score"),
                                       reliability=ev.get("reliability"),
                                       use_certainty=ev.get("use_certainty", True), fuzzy=fuzzy)
-        learned = {int(t): LearnedFusion.from_dict(d)
-                   for t, d in (model.get("learned") or {}).items()}
-        return cls(fuzzy=fuzzy, bayes=TieredBayes.from_dict(model["bayes"]),
-                   evidential=evidential, learned=learned, weights=model.get("weights"))
+        learned = {int(t): LearnedFusion.from_dict(d) for t, d in (part["learned"] or {}).items()}
+        ceiling = CeilingEngine.from_dict(part["ceiling"]) if part["ceiling"] else None
+        return cls(fuzzy=fuzzy, bayes=TieredBayes.from_dict(part["bayes"]),
+                   evidential=evidential, learned=learned, weights=part.get("weights"),
+                   ceiling=ceiling, feature_set=name)
 
     # stages ----------------------------------------------------------------------------
-    @staticmethod
-    def extract(observation, meta: Mapping, grid, lander=None) -> FeatureSet:
-        """The frame tier's Table 3 features (with aux layers, observed mask, detections).
+    def extract(self, observation, meta: Mapping, grid, lander=None) -> FeatureSet:
+        """The frame tier's features of the pipeline's feature set (with aux layers,
+        observed mask, detections).
 
         ``lander`` (LanderSpec or its dict; the dataset's, the one its labels use)
-        sets the rock-height limit of f5 and the footprint margin of the hazard
-        maps f4 / f5; without one the default LanderSpec's.
+        sets the rock-height limit and the footprint reach of the hazard features;
+        without one the default LanderSpec's.
         """
-        return extract_features(observation, meta, grid, lander=LanderSpec.coerce(lander))
+        return extract_features(observation, meta, grid, lander=LanderSpec.coerce(lander),
+                                feature_set=self.feature_set)
 
     @staticmethod
     def context(meta: Mapping, aux: Mapping, lander) -> dict:
@@ -160,10 +180,16 @@ class OnboardPipeline:
         scores["min"] = decision_fusion(single, "min")                      # Eq. 16
         scores["max"] = decision_fusion(single, "max")                      # Eq. 17
         scores["avg"] = decision_fusion(single, "avg", self.weights)        # Eq. 18
+        scores["veto"] = decision_fusion(single, "veto", self.weights)
         model = self.learned.get(tier)
         scores["learned"] = (decision_fusion(single, "learned", model=model) if model
                              is not None else scores["avg"].copy())
         timings["decision_fusion"] = time.perf_counter() - t
+        t = time.perf_counter()
+        scores["ceiling"] = np.full(observed.shape, np.nan)
+        if self.ceiling is not None and tier in self.ceiling.models:  # beside, never fused
+            scores["ceiling"] = self.ceiling.predict_safety(features, tier)
+        timings["ceiling"] = time.perf_counter() - t
         return {k: masked(v) for k, v in scores.items()}, layers
 
     def sensor_scores(self, features: Mapping, context: Mapping) -> dict:
