@@ -20,14 +20,15 @@ from landsafe.datasets.evaluation.assess import assess_sample
 from landsafe.datasets.evaluation.evaluate import evaluate
 from landsafe.datasets.evaluation.report import format_table, load_metrics, write_report
 from landsafe.datasets.evaluation.train import train
+from landsafe.fusion.names import FEATURE_SETS
 from landsafe.terrain.argtypes import non_negative_int, positive_int
 
 __all__ = ["register"]
 
 
 def _cmd_train(args) -> int:
-    summary = train(args.dataset, args.out, max_cells=args.max_cells, seed=args.seed,
-                    progress=not args.quiet)
+    summary = train(args.dataset, args.out, feature_sets=args.feature_sets,
+                    max_cells=args.max_cells, seed=args.seed, progress=not args.quiet)
     for line in summary["lines"]:
         print(line)
     print(f"wrote {args.out}")
@@ -76,6 +77,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-cells", type=positive_int, default=200_000,
                    help="at most this many training cells per tier (random subsample)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the subsampling")
+    p.add_argument("--feature-sets", nargs="+", choices=tuple(FEATURE_SETS), default=None,
+                   metavar="SET", help="train only these feature sets (default: all of "
+                   + ", ".join(FEATURE_SETS) + ")")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
