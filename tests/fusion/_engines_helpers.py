@@ -49,3 +49,35 @@ def context(rng, shape, *, tier=3, layers=True):
                         "camera": rng.uniform(1.0, 10000.0, shape),
                         "lidar": rng.uniform(10.0, 1000.0, shape)}
     return ctx
+
+
+def random_landsafe_features(rng, shape, *, tier=3, nan_frac=0.0):
+    """The ``landsafe`` set's features of ``tier``, spanning every veto breakpoint."""
+    lim = LANDER
+    f = {
+        "height": rng.uniform(-30.0, 30.0, shape),
+        "radar_slope": rng.uniform(0.0, 0.35, shape),
+        "craters": (rng.random(shape) < 0.1).astype(float),
+        "rock_height": np.where(rng.random(shape) < 0.6, 0.0,
+                                rng.uniform(0.0, 2.0 * lim["max_rock_height_m"], shape)),
+        "texture_gradient": rng.uniform(0.0, 0.5, shape),
+        "texture_spread": rng.uniform(0.0, 0.35, shape),
+        "shadow_fraction": rng.uniform(0.0, 0.2, shape),
+        "lidar_fp_slope": rng.uniform(0.0, 0.35, shape),
+        "lidar_fp_roughness": rng.uniform(0.0, 4.0 * lim["max_roughness_m"], shape),
+    }
+    from landsafe.terrain.tables import FEATURE_SETS
+
+    f = {k: v for k, v in f.items() if k in FEATURE_SETS["landsafe"][tier]}
+    if nan_frac:
+        for v in f.values():
+            v[rng.random(shape) < nan_frac] = np.nan
+    return f
+
+
+def landsafe_context(rng, shape, *, tier=3, camera=0.1, lidar=0.3, radar=30.0):
+    """A context whose aux layers give each sensor's ground spacing (m), jittered by 10 %."""
+    ctx = context(rng, shape, tier=tier)
+    ctx["aux"] = {f"spacing_{s}": v * rng.uniform(0.9, 1.1, shape)
+                  for s, v in (("camera", camera), ("lidar", lidar), ("radar", radar))}
+    return ctx

@@ -1,13 +1,15 @@
 """The contract every reasoning engine and decision fusion keeps (a check_estimator for landsafe).
 
-A new engine joins by adding one entry to ``SCORERS``. Each scorer maps
-(features, context) to a safety grid; the checks:
+A new engine joins by adding one entry to ``SCORERS`` (score name @ feature set:
+the ``paper`` set runs the printed forms, the ``landsafe`` set the veto forms).
+Each scorer maps (features, context) to a safety grid; the checks:
 
 * shape of the features, values in [0, 1], finite wherever every feature is present;
 * NaN wherever ``context["observed"]`` is False, and where no feature has a value;
 * more slope, more roughness or a detected rock never raises the score, for the
   engines whose rules promise it (the fuzzy rules and the evidence built on them,
-  and min / max / avg over those); the learned Bayes and stacking promise nothing;
+  and min / max / avg / veto over those); the learned Bayes, stacking and
+  ceiling promise nothing;
 * the JSON form of a fitted engine gives the same scores after a round trip.
 """
 
@@ -15,18 +17,21 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 
 import numpy as np
 import pytest
-from _engines_helpers import context, random_features
+from _engines_helpers import context, landsafe_context, random_features, random_landsafe_features
 
 from landsafe.fusion import BayesEngine, EvidentialEngine, FuzzyEngine
 from landsafe.fusion.bayes import TieredBayes
+from landsafe.fusion.ceiling import CeilingEngine
 from landsafe.fusion.decision import LearnedFusion, decision_fusion
-from landsafe.fusion.names import ENGINES, FEATURES_BY_TIER
+from landsafe.fusion.names import ENGINES, FEATURE_SETS, FUSIONS, SCORES
 
 SHAPE = (40,)
 RNG = np.random.default_rng(20261215)
+SMALL_TREES = {"max_iter": 30, "min_samples_leaf": 20}
 
 
 def _labels(f):
@@ -35,36 +40,57 @@ def _labels(f):
              | (f["radar_slope"] > 0.25))
 
 
-_train = random_features(RNG, (4000,))
-_bayes = TieredBayes({3: BayesEngine(3).fit(_train, _labels(_train).astype(int))})
-_fuzzy = FuzzyEngine()
-_evidential = EvidentialEngine(fuzzy=_fuzzy)
+def _ls_labels(f):
+    """The same for the landsafe features: the lander limits of the test lander."""
+    return ~((f["lidar_fp_slope"] > math.radians(15.0)) | (f["lidar_fp_roughness"] > 0.6)
+             | (f["rock_height"] > 0.5) | (f["craters"] > 0))
 
 
-def _singles(f, ctx, engines=("fuzzy", "bayes", "evidential")):
-    eng = {"fuzzy": _fuzzy, "bayes": _bayes, "evidential": _evidential}
+FEATURES = {"paper": random_features, "landsafe": random_landsafe_features}
+CONTEXTS = {"paper": context, "landsafe": landsafe_context}
+_train = {fs: make(RNG, (4000,)) for fs, make in FEATURES.items()}
+_y = {"paper": _labels(_train["paper"]).astype(int),
+      "landsafe": _ls_labels(_train["landsafe"]).astype(int)}
+_fuzzy = {fs: FuzzyEngine(feature_set=fs) for fs in FEATURES}
+_evidential = {fs: EvidentialEngine(fuzzy=_fuzzy[fs]) for fs in FEATURES}
+_bayes = {fs: TieredBayes({3: BayesEngine(3, feature_set=fs).fit(_train[fs], _y[fs])})
+          for fs in FEATURES}
+_ceiling = {fs: CeilingEngine(fs, params=SMALL_TREES).fit(3, _train[fs], _y[fs])
+            for fs in FEATURES}
+
+
+def _singles(fs, f, ctx, engines=ENGINES):
+    eng = {"fuzzy": _fuzzy[fs], "bayes": _bayes[fs], "evidential": _evidential[fs]}
     return {e: eng[e].assess(f, ctx) for e in engines}
 
 
-_train_ctx = context(RNG, (4000,))
-_learned = LearnedFusion(engines=ENGINES).fit(_singles(_train, _train_ctx),
-                                              _labels(_train).astype(int))
+_learned = {fs: LearnedFusion(engines=ENGINES).fit(
+    _singles(fs, _train[fs], CONTEXTS[fs](RNG, (4000,))), _y[fs]) for fs in FEATURES}
 
-SCORERS = {
-    "fuzzy": lambda f, c: _fuzzy.assess(f, c),
-    "bayes": lambda f, c: _bayes.assess(f, c),
-    "evidential": lambda f, c: _evidential.assess(f, c),
-    "min": lambda f, c: decision_fusion(_singles(f, c), "min"),
-    "max": lambda f, c: decision_fusion(_singles(f, c), "max"),
-    "avg": lambda f, c: decision_fusion(_singles(f, c), "avg"),
-    "learned": lambda f, c: decision_fusion(_singles(f, c), "learned", model=_learned),
-}
+
+def _scorer(score, fs):
+    engines = {"fuzzy": _fuzzy, "bayes": _bayes, "evidential": _evidential, "ceiling": _ceiling}
+    if score in engines:
+        return lambda f, c: engines[score][fs].assess(f, c)
+    if score == "learned":
+        return lambda f, c: decision_fusion(_singles(fs, f, c), "learned", model=_learned[fs])
+    return lambda f, c: decision_fusion(_singles(fs, f, c), score)
+
+
+SCORERS = {f"{s}@{fs}": (_scorer(s, fs), fs) for s in SCORES for fs in FEATURES}
 #: Scorers whose rules promise monotonicity, and what they are built from.
 MONOTONE = {
-    "fuzzy": SCORERS["fuzzy"],
-    "evidential": SCORERS["evidential"],
-    **{m: functools.partial(lambda f, c, method: decision_fusion(
-        _singles(f, c, ("fuzzy", "evidential")), method), method=m) for m in ("min", "max", "avg")},
+    **{f"{e}@{fs}": SCORERS[f"{e}@{fs}"] for e in ("fuzzy", "evidential") for fs in FEATURES},
+    **{f"{m}@{fs}": (functools.partial(lambda f, c, method, fs: decision_fusion(
+        _singles(fs, f, c, ("fuzzy", "evidential")), method), method=m, fs=fs), fs)
+       for m in ("min", "max", "avg", "veto") for fs in FEATURES},
+}
+#: Per feature set, (feature, step) pairs that add hazard (step None: 0 -> 1 detector).
+WORSE = {
+    "paper": [("radar_slope", 0.05), ("lidar_slope", 0.05), ("lidar_roughness", 0.1),
+              ("rocks", None)],
+    "landsafe": [("rock_height", 0.1), ("lidar_fp_slope", 0.05), ("lidar_fp_roughness", 0.1),
+                 ("texture_gradient", 0.05), ("shadow_fraction", 0.02), ("craters", None)],
 }
 
 
@@ -73,10 +99,15 @@ def _masked(score, observed):
     return np.where(observed, score, np.nan)
 
 
+def _inputs(fs):
+    return FEATURES[fs](RNG, SHAPE), CONTEXTS[fs](RNG, SHAPE)
+
+
 @pytest.mark.parametrize("name", sorted(SCORERS))
 def test_unit_interval_and_finite_with_every_feature(name):
-    f, ctx = random_features(RNG, SHAPE), context(RNG, SHAPE)
-    s = np.asarray(SCORERS[name](f, ctx))
+    scorer, fs = SCORERS[name]
+    f, ctx = _inputs(fs)
+    s = np.asarray(scorer(f, ctx))
     assert s.shape == SHAPE
     assert np.isfinite(s).all(), f"{name}: NaN although every feature is present"
     assert ((s >= 0) & (s <= 1)).all()
@@ -85,50 +116,62 @@ def test_unit_interval_and_finite_with_every_feature(name):
 
 @pytest.mark.parametrize("name", sorted(SCORERS))
 def test_nan_where_unobserved_or_without_any_feature(name):
-    f, ctx = random_features(RNG, SHAPE), context(RNG, SHAPE)
+    scorer, fs = SCORERS[name]
+    f, ctx = _inputs(fs)
     for v in f.values():
         v[:5] = np.nan  # no feature at all in the first five cells
     observed = np.ones(SHAPE, bool)
     observed[5:10] = False
     ctx["observed"] = observed
-    s = np.asarray(SCORERS[name](f, ctx))
-    if name in ("fuzzy", "bayes", "evidential"):  # the engines read the mask themselves
+    s = np.asarray(scorer(f, ctx))
+    if name.split("@")[0] in ENGINES + ("ceiling",):  # the engines read the mask themselves
         assert np.isnan(s[5:10]).all()
     assert np.isnan(s[:5]).all(), f"{name}: a score invented where no feature exists"
     assert np.isfinite(s[10:]).all()
     assert np.isnan(_masked(s, observed)[5:10]).all()
 
 
-@pytest.mark.parametrize("name", sorted(MONOTONE))
-@pytest.mark.parametrize(("feature", "step"), [("radar_slope", 0.05), ("lidar_slope", 0.05),
-                                               ("lidar_roughness", 0.1), ("rocks", None)])
+@pytest.mark.parametrize(("name", "feature", "step"),
+                         [(n, f, st) for n, (_, fs) in sorted(MONOTONE.items())
+                          for f, st in WORSE[fs]])
 def test_more_hazard_never_raises_the_score(name, feature, step):
-    f, ctx = random_features(RNG, SHAPE), context(RNG, SHAPE)
+    scorer, fs = MONOTONE[name]
+    f, ctx = _inputs(fs)
     worse = {k: v.copy() for k, v in f.items()}
     if step is None:
         f[feature][:] = 0.0
         worse[feature][:] = 1.0
     else:
         worse[feature] = worse[feature] + step
-    before, after = MONOTONE[name](f, ctx), MONOTONE[name](worse, ctx)
+    before, after = scorer(f, ctx), scorer(worse, ctx)
     assert np.all(np.asarray(after) <= np.asarray(before) + 1e-9), (name, feature)
 
 
-def test_the_contract_covers_every_engine_and_fusion():
-    assert set(SCORERS) == {"fuzzy", "bayes", "evidential", "min", "max", "avg", "learned"}
-    assert set(_bayes.model(3).features) == set(FEATURES_BY_TIER[3])
+def test_the_contract_covers_every_score_and_feature_set():
+    assert {n.split("@")[0] for n in SCORERS} == set(SCORES) == set(ENGINES + FUSIONS
+                                                                     + ("ceiling",))
+    assert {n.split("@")[1] for n in SCORERS} == set(FEATURE_SETS)
+    for fs in FEATURE_SETS:
+        assert set(_bayes[fs].model(3).features) == set(FEATURE_SETS[fs][3])
+    assert _fuzzy["paper"].form == "printed" and _fuzzy["landsafe"].form == "veto"
+    assert _evidential["paper"].form == "printed" and _evidential["landsafe"].form == "veto"
 
 
-@pytest.mark.parametrize("which", ["fuzzy", "bayes", "learned"])
-def test_json_round_trip_keeps_the_scores(which):
-    f, ctx = random_features(RNG, SHAPE), context(RNG, SHAPE)
+@pytest.mark.parametrize("fs", sorted(FEATURES))
+@pytest.mark.parametrize("which", ["fuzzy", "bayes", "learned", "ceiling"])
+def test_json_round_trip_keeps_the_scores(which, fs):
+    f, ctx = _inputs(fs)
     if which == "fuzzy":
-        back = FuzzyEngine.from_dict(json.loads(json.dumps(_fuzzy.to_dict())))
-        np.testing.assert_array_equal(back.assess(f, ctx), _fuzzy.assess(f, ctx))
+        back = FuzzyEngine.from_dict(json.loads(json.dumps(_fuzzy[fs].to_dict())))
+        np.testing.assert_array_equal(back.assess(f, ctx), _fuzzy[fs].assess(f, ctx))
     elif which == "bayes":
-        back = TieredBayes.from_dict(json.loads(json.dumps(_bayes.to_dict())))
-        np.testing.assert_allclose(back.assess(f, ctx), _bayes.assess(f, ctx), rtol=1e-12)
+        back = TieredBayes.from_dict(json.loads(json.dumps(_bayes[fs].to_dict())))
+        np.testing.assert_allclose(back.assess(f, ctx), _bayes[fs].assess(f, ctx), rtol=1e-12)
+    elif which == "ceiling":
+        back = CeilingEngine.from_dict(json.loads(json.dumps(_ceiling[fs].to_dict())))
+        np.testing.assert_array_equal(back.assess(f, ctx), _ceiling[fs].assess(f, ctx))
     else:
-        back = LearnedFusion.from_dict(json.loads(json.dumps(_learned.to_dict())))
-        single = _singles(f, ctx)
-        np.testing.assert_allclose(back.predict(single), _learned.predict(single), rtol=1e-12)
+        back = LearnedFusion.from_dict(json.loads(json.dumps(_learned[fs].to_dict())))
+        single = _singles(fs, f, ctx)
+        np.testing.assert_allclose(back.predict(single), _learned[fs].predict(single),
+                                   rtol=1e-12)
