@@ -190,7 +190,7 @@ class BayesEngine:
         w = (np.ones(y.size) if sample_weight is None
              else np.asarray(sample_weight, dtype=float).reshape(-1))
         if w.shape != y.shape or not np.all(np.isfinite(w) & (w >= 0)):
-            raise LandsafeError(f"sample_weight: expected {y.size} finite weights >= 0")
+            raise ConfigError(f"sample_weight: expected {y.size} finite weights >= 0")
         keep = np.isfinite(y) & (w > 0)
         X, y, w = X[keep], y[keep].astype(int), w[keep]
         if not np.isin(y, (0, 1)).all():
