@@ -199,8 +199,69 @@ def bench_dempster_vs_pyds(n_oracle: int = 400) -> dict:
             "target_ratio": 100.0}
 
 
+def _landsafe_features(rng, shape):
+    return {
+        "craters": (rng.random(shape) < 0.02).astype(float),
+        "rock_height": np.where(rng.random(shape) < 0.9, 0.0, rng.gamma(2.0, 0.2, shape)),
+        "texture_gradient": rng.gamma(2.0, 0.05, shape),
+        "texture_spread": rng.gamma(2.0, 0.04, shape),
+        "shadow_fraction": rng.beta(0.3, 8.0, shape),
+        "lidar_fp_slope": rng.gamma(2.0, 0.04, shape),
+        "lidar_fp_roughness": rng.gamma(1.5, 0.08, shape),
+    }
+
+
+def bench_landsafe_frame(side: int = 128) -> dict:
+    """One tier-3 frame of the ``landsafe`` set: veto engines, Bayes, ceiling, every fusion.
+
+    ``side`` x ``side`` cells (the recipes' tier-3 grids are 32-128 cells a side),
+    one core. Issue 11's budget is features + engines + fusion <= 100 ms per
+    frame; the features are timed by :mod:`landsafe.fusion.features_bench`.
+    """
+    from landsafe.fusion.bayes import BayesEngine, TieredBayes
+    from landsafe.fusion.ceiling import CeilingEngine
+    from landsafe.fusion.decision import LearnedFusion
+    from landsafe.fusion.evidential import EvidentialEngine
+    from landsafe.fusion.fuzzy import FuzzyEngine
+    from landsafe.fusion.names import ENGINES
+    from landsafe.fusion.pipeline import OnboardPipeline
+
+    rng = np.random.default_rng(SEED + 3)
+    shape = (side, side)
+    feat = _landsafe_features(rng, shape)
+    ctx = {"tier": 3, "lander": LANDER, "meta": {"tier": 3, "altitude": 400.0},
+           "aux": {"spacing_camera": rng.uniform(0.1, 0.2, shape),
+                   "spacing_lidar": rng.uniform(0.3, 0.8, shape),
+                   "spacing_radar": np.full(shape, 17.0)}}
+    train = _landsafe_features(rng, (50_000,))
+    y = ((train["rock_height"] < 0.5) & (train["lidar_fp_slope"] < 0.26)
+         & (train["lidar_fp_roughness"] < 0.45) & (train["craters"] == 0)).astype(int)
+    with threadpool_limits(1):
+        fuzzy = FuzzyEngine(feature_set="landsafe")
+        pipe = OnboardPipeline(
+            fuzzy=fuzzy, evidential=EvidentialEngine(fuzzy=fuzzy),
+            bayes=TieredBayes({3: BayesEngine(3, feature_set="landsafe").fit(train, y)}),
+            ceiling=CeilingEngine("landsafe").fit(3, train, y))
+        observed = np.ones(shape, bool)
+        sub = {k: v[:5000] for k, v in train.items()}
+        single = {"fuzzy": fuzzy.assess(sub, ctx | {"aux": {}}),
+                  "bayes": pipe.bayes.model(3).predict_safety(sub),
+                  "evidential": pipe.evidential.assess(sub, ctx | {"aux": {}})}
+        pipe.learned[3] = LearnedFusion(engines=ENGINES).fit(single, y[:5000])
+        timings: dict = {}
+        total = median_time(lambda: pipe.assess(feat, ctx, observed, timings=timings),
+                            repeat=7)["median_s"]
+    out = {"cells": side * side, "engines_fusion_ceiling_median_s": total,
+           **{f"last_{k}_s": v for k, v in timings.items()}}
+    out["engines_fusion_s"] = total - timings.get("ceiling", 0.0)
+    out["target_features_engines_fusion_s"] = 0.1
+    out["load_avg_1min"] = os.getloadavg()[0]
+    return out
+
+
 BENCHMARKS = {
     "engines_1000x1000": bench_engines,
+    "landsafe_tier3_frame": bench_landsafe_frame,
     "fuzzy_vs_skfuzzy": bench_fuzzy_vs_oracles,
     "dempster_vs_pyds": bench_dempster_vs_pyds,
 }
