@@ -90,14 +90,16 @@ def context_layer(context: Mapping | None, key: str):
 
 
 def context_tier(context: Mapping | None, features: Mapping | None = None) -> int:
-    """The tier: ``context["tier"]``, ``meta["tier"]``, else inferred from the features."""
+    """The tier: ``context["tier"]``, ``meta["tier"]``, else inferred from the features
+    (lidar features or f5: 3; camera features: 2; else 1)."""
     tier = None
     if context:
         tier = context.get("tier")
         if tier is None:
             tier = context_meta(context).get("tier")
-    if tier is None and features is not None:
-        tier = 3 if "rocks" in features else 2 if "craters" in features else 1
+    if tier is None and features is not None:  # the tier whose sensors the features need
+        sensors = {FEATURE_SENSOR.get(k) for k in features}
+        tier = 3 if "lidar" in sensors or "rocks" in features else 2 if "camera" in sensors else 1
     if tier is None:
         tier = 3
     return check_tier(tier, "context.tier")

@@ -117,7 +117,9 @@ def test_assess_one_sample(run, capsys):
 def test_model_json_and_bad_model(run, tmp_path, capsys):
     model = json.loads(run["model"].read_text())
     assert model["schema"] == "landsafe.model"
-    assert set(model["bayes"]["tiers"]) == {"1", "2", "3"}
+    assert set(model["feature_sets"]) == {"paper", "landsafe"}
+    for part in model["feature_sets"].values():
+        assert set(part["bayes"]["tiers"]) == {"1", "2", "3"}
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"schema": "something-else"}))
     assert main(["evaluate", str(run["dataset"]), "--model", str(bad), "--out",
