@@ -95,9 +95,11 @@ def check_model(model) -> None:
         missing = [k for k in FEATURE_SET_KEYS if k not in part]
         if missing:
             raise ConfigError(f"model: feature_sets.{name}: missing key(s) {missing}")
-        for key in ("fuzzy", "bayes", "evidential"):
+        for key in ("fuzzy", "bayes", "evidential", "learned", "calibrators"):
             if not isinstance(part[key], Mapping):
                 raise ConfigError(f"model: feature_sets.{name}.{key}: expected an object")
+        if part["ceiling"] is not None and not isinstance(part["ceiling"], Mapping):
+            raise ConfigError(f"model: feature_sets.{name}.ceiling: expected an object or null")
         _check_operating_points(part["operating_points"],
                                 f"model: feature_sets.{name}.operating_points")
     default = model.get("default_feature_set")

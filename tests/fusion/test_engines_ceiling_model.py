@@ -129,6 +129,7 @@ def _broken(edit):
     (lambda m: m["feature_sets"]["paper"].pop("ceiling"), r"feature_sets.paper: missing .*ceiling"),
     (lambda m: m["feature_sets"].update(paper=[1, 2]), "feature_sets.paper: expected an object"),
     (lambda m: m["feature_sets"]["paper"].update(fuzzy=None), "paper.fuzzy: expected an object"),
+    (lambda m: m["feature_sets"]["paper"].update(ceiling="abc"), "paper.ceiling: expected"),
     (lambda m: m["feature_sets"]["landsafe"]["operating_points"]["3"]["veto"].update(
         threshold=float("nan")), "operating_points.3.veto.threshold"),
     (lambda m: m["feature_sets"]["landsafe"]["operating_points"].update({"4": {}}),
