@@ -36,9 +36,12 @@ TRUSTED_TYPES: tuple[str, ...] = (
     "sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",
 )
 
-#: Trees and learning rate: small enough to fit in seconds on 10^5 cells.
+#: Trees and learning rate: small enough to fit in seconds on 10^5 cells. Early
+#: stopping on a 10 % stratified hold-out of the training rows (no change in the
+#: loss for 10 rounds) keeps the model, the file and the per-frame time small.
 DEFAULT_PARAMS = {"max_iter": 200, "max_leaf_nodes": 15, "learning_rate": 0.1,
-                  "min_samples_leaf": 40, "l2_regularization": 1.0}
+                  "min_samples_leaf": 40, "l2_regularization": 1.0, "early_stopping": True,
+                  "validation_fraction": 0.1, "n_iter_no_change": 10}
 
 
 def _loads(data: bytes):
