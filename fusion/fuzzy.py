@@ -118,7 +118,8 @@ class FuzzyEngine:
         ``camera_mode="absolute"`` unless set otherwise. Set by
         :meth:`fit_camera_breakpoints` in quantile mode.
     use_certainty : bool
-        If False every sensor gets beta = 1 in Eq. 9.
+        If False every sensor gets beta = 1 in Eq. 9 (veto form: every resolving
+        feature vetoes with certainty 1, whatever its sensor's spacing).
     resolution : int
         Samples of the output universe for the centroid defuzzifier.
     feature_set : {"paper", "landsafe"}
@@ -322,7 +323,8 @@ class FuzzyEngine:
                 area[0] += s0
                 area[1] += ok
                 continue
-            c = np.where(ok, np.broadcast_to(feature_certainty(f, context, lander), shape), 0.0)
+            c = np.where(ok, np.broadcast_to(feature_certainty(f, context, lander)
+                                             if self.use_certainty else 1.0, shape), 0.0)
             v = 1.0 - c * (1.0 - s0)
             veto = np.minimum(veto, v)
             key = f"veto_{FEATURE_CAUSE[f]}"

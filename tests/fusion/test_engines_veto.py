@@ -164,3 +164,25 @@ def test_breakpoints_are_fitted_per_tier_and_zeros_stay_in_the_first_label():
     assert p2.memberships(np.array([0.0]))["LOW"][0] == 1.0
     hi = np.quantile(vals, 0.95)
     assert p2.memberships(np.array([hi]))["HIGH"][0] == pytest.approx(1.0)
+
+
+def test_without_certainty_every_resolving_feature_vetoes():
+    f = _with_rock(_clear(RNG, 5))
+    coarse = _ctx(6, camera=2.0)
+    assert FuzzyEngine(feature_set="landsafe", use_certainty=False).assess(f, coarse)[-1] == 0.0
+    assert _fuzzy.assess(f, coarse)[-1] > 0.5
+
+
+def test_the_pipeline_asks_for_its_feature_set(monkeypatch):
+    import landsafe.fusion.pipeline as P
+
+    seen = {}
+
+    def fake(observation, meta, grid, *, lander=None, feature_set=None):
+        seen["feature_set"] = feature_set
+        return "features"
+
+    monkeypatch.setattr(P, "extract_features", fake)
+    for fs in ("paper", "landsafe"):
+        assert P.OnboardPipeline.default(feature_set=fs).extract(None, {}, None) == "features"
+        assert seen["feature_set"] == fs
