@@ -259,9 +259,39 @@ def bench_landsafe_frame(side: int = 128) -> dict:
     return out
 
 
+def bench_landsafe_frame_end_to_end() -> dict:
+    """Issue 11's budget on one core: features + engines + fusion of one tier-3 frame.
+
+    The numpy-made tier-3 frame of :mod:`landsafe.fusion.features_bench` through
+    ``OnboardPipeline.default(feature_set="landsafe")`` (a Bayes fitted on
+    synthetic landsafe features; no ceiling, which is a yardstick, not onboard).
+    Needs the landsafe features (``extract_features(..., feature_set=...)``).
+    """
+    from landsafe.fusion.bayes import BayesEngine, TieredBayes
+    from landsafe.fusion.features_bench import synthetic_tier3_frame
+    from landsafe.fusion.pipeline import OnboardPipeline
+
+    rng = np.random.default_rng(SEED + 4)
+    train = _landsafe_features(rng, (20_000,))
+    y = ((train["rock_height"] < 0.5) & (train["lidar_fp_slope"] < 0.26)).astype(int)
+    pipe = OnboardPipeline.default(feature_set="landsafe", bayes=TieredBayes(
+        {3: BayesEngine(3, feature_set="landsafe").fit(train, y)}))
+    obs, meta, grid = synthetic_tier3_frame()
+    runs = []
+    with threadpool_limits(1):
+        for _ in range(5):
+            runs.append(pipe.run(obs, meta, grid).timings)
+    med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
+    onboard = med["total"] - med.get("ceiling", 0.0)
+    return {"cells": int(np.prod(grid.shape)), **{f"{k}_median_s": v for k, v in med.items()},
+            "features_engines_fusion_s": onboard, "target_s": 0.1,
+            "load_avg_1min": os.getloadavg()[0]}
+
+
 BENCHMARKS = {
     "engines_1000x1000": bench_engines,
     "landsafe_tier3_frame": bench_landsafe_frame,
+    "landsafe_frame_end_to_end": bench_landsafe_frame_end_to_end,
     "fuzzy_vs_skfuzzy": bench_fuzzy_vs_oracles,
     "dempster_vs_pyds": bench_dempster_vs_pyds,
 }
