@@ -1,6 +1,9 @@
-"""Metrics of many scored frames: cells pooled per engine and tier, site success, agreement.
+"""Metrics of many scored frames: the headline per frame, pooled cells, site success, agreement.
 
-:func:`aggregate` gives the ``engines`` table of ``metrics.json`` and
+:func:`headline` gives the ``headline`` table of ``metrics.json`` (the mean of
+within-frame AUCs with a bootstrap interval over test terrains, and what the
+issue-11 evaluation reports beside it), :func:`label_balance` the class balance
+of the targets, :func:`aggregate` the pooled ``engines`` table and
 :func:`agreement_stats` its ``agreement`` section (evidential certainty against
 sensor agreement, paper section 6, Fig. 5).
 """
@@ -19,17 +22,34 @@ from landsafe.datasets.evaluation.metrics import (
     false_safe_rate,
     observed_cells,
     random_site_success,
+    roc_auc,
     score_metrics,
     site_success,
+    spearman,
+    terrain_bootstrap_ci,
+    true_safe_rate,
+    undefined_reason,
+    within_frame_aucs,
 )
 from landsafe.datasets.evaluation.results import FrameResult
+from landsafe.datasets.evaluation.targets import AREA_UNSAFE_THRESHOLD
 from landsafe.fusion.names import SCORES, TIERS
+from landsafe.terrain.tables import CAUSES
 
-__all__ = ["PROBABILISTIC", "aggregate", "agreement_stats", "pool_cells", "mean_or_nan",
-           "concat_or_empty"]
+__all__ = ["PROBABILISTIC", "SITE_MIN_UNSAFE_AREA", "ALTITUDE_BINS_M", "FALLBACK_THRESHOLD",
+           "BOOTSTRAP", "aggregate", "headline", "label_balance", "operating_threshold",
+           "altitude_bin", "agreement_stats", "pool_cells", "mean_or_nan", "concat_or_empty"]
 
 #: Engines whose score is meant as P(safe) (Eq. 13 and the stacked fusion).
-PROBABILISTIC = ("bayes", "learned")
+PROBABILISTIC = ("bayes", "learned", "ceiling")
+#: Site success counts only frames whose observed area is at least this share unsafe.
+SITE_MIN_UNSAFE_AREA = 0.2
+#: Edges of the frame-altitude bins of the AUC per altitude, m (between the usual altitudes).
+ALTITUDE_BINS_M = (0.0, 250.0, 600.0, 1200.0, 2000.0, 3500.0, 7000.0, math.inf)
+#: Operating threshold when the model holds no val-chosen one (flagged as such).
+FALLBACK_THRESHOLD = 0.5
+#: The bootstrap over test terrains: resamples, interval level, seed.
+BOOTSTRAP = {"n": 2000, "level": 0.95, "seed": 0, "unit": "terrain"}
 
 
 def mean_or_nan(values) -> float:
@@ -214,4 +234,211 @@ def agreement_stats(frames: list[FrameResult], *, tiers: Iterable[int] = TIERS) 
             d["mean_conflict"] = mean_or_nan(kk)
             d["conflict_terciles"] = [float(lo), float(hi)]
         out[str(tier)] = d
+    return out
+
+
+# --------------------------------------------------------------------------- headline
+def altitude_bin(altitude_m: float) -> str | None:
+    """The label of the :data:`ALTITUDE_BINS_M` bin holding ``altitude_m`` (None if unknown)."""
+    if not math.isfinite(altitude_m):
+        return None
+    e = ALTITUDE_BINS_M
+    k = int(np.searchsorted(e, altitude_m, side="right")) - 1
+    k = min(max(k, 0), len(e) - 2)
+    return f">{e[k]:g} m" if math.isinf(e[k + 1]) else f"{e[k]:g}-{e[k + 1]:g} m"
+
+
+def operating_threshold(operating_points: Mapping | None, tier, score: str):
+    """``(threshold, source, val numbers)`` of a score: the model's val-chosen one, else 0.5.
+
+    ``operating_points[tier][score] = {"threshold": t, ...}`` (tier as str or int). The
+    source is ``"val"`` or ``"fallback"`` (no threshold in the model: 0.5 used).
+    """
+    ops = operating_points or {}
+    d = (ops.get(str(tier)) or ops.get(int(tier)) or {}).get(score) or {}
+    t = d.get("threshold") if isinstance(d, Mapping) else None
+    if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t):
+        return float(t), "val", {k: d.get(k) for k in ("target_false_safe", "val_false_safe",
+                                                       "val_safe_kept") if k in d}
+    return FALLBACK_THRESHOLD, "fallback", {}
+
+
+def _frame_auc_summary(pairs, terrains, *, bootstrap: Mapping | None) -> dict:
+    """Mean of within-frame AUCs (undefined frames skipped and counted), pooled AUC, CI."""
+    aucs = within_frame_aucs(pairs)
+    ok = np.isfinite(aucs)
+    d = {"auc": float(aucs[ok].mean()) if ok.any() else math.nan,
+         "n_frames": int(ok.sum()), "n_frames_undefined": int((~ok).sum())}
+    if bootstrap is not None:
+        lo, hi = terrain_bootstrap_ci(aucs, terrains, n_boot=bootstrap["n"],
+                                      level=bootstrap["level"], seed=bootstrap["seed"])
+        d["auc_ci95"] = [lo, hi]
+        d["n_terrains"] = len({t for t, k in zip(terrains, ok, strict=True) if k})
+    s = concat_or_empty([p[0] for p in pairs])
+    y = concat_or_empty([p[1] for p in pairs]).astype(bool)
+    d["auc_pooled"] = roc_auc(s, y) if undefined_reason(y) is None else math.nan
+    return d
+
+
+def _cells(f: FrameResult, score: str, label_set: str):
+    s = np.asarray(f.scores[score], float)
+    return s, f.targets[label_set], f.observed & np.isfinite(s)
+
+
+def _headline_entry(frames, score, tier, label_set, operating_points, bootstrap) -> dict:
+    terrains = [f.terrain for f in frames]
+    pairs, apairs, cpairs = [], [], {c: [] for c in CAUSES}
+    n_obs = n_ass = 0
+    for f in frames:
+        s, t, keep = _cells(f, score, label_set)
+        pairs.append((s[keep], t["safe"][keep]))
+        ak = keep & t["assessable"]
+        apairs.append((s[ak], t["safe"][ak]))
+        n_obs += int(keep.sum())
+        n_ass += int(ak.sum())
+        for c in CAUSES:  # cells failing that cause against safe cells
+            ck = keep & (t["causes"][c] | t["safe"])
+            cpairs[c].append((s[ck], t["safe"][ck]))
+    d = _frame_auc_summary(pairs, terrains, bootstrap=bootstrap)
+    lo = d.get("auc_ci95", [math.nan])[0]
+    d["at_or_below_chance"] = bool(math.isfinite(d["auc"])
+                                   and (d["auc"] <= 0.5 or (math.isfinite(lo) and lo <= 0.5)))
+    d["assessable"] = {**_frame_auc_summary(apairs, terrains, bootstrap=bootstrap),
+                       "coverage": n_ass / n_obs if n_obs else math.nan}
+    d["by_cause"] = {}
+    for c in CAUSES:
+        cd = _frame_auc_summary(cpairs[c], terrains, bootstrap=None)
+        cd["n_cells"] = int(sum(int((~y).sum()) for _, y in cpairs[c]))
+        d["by_cause"][c] = cd
+    bins: dict = {}
+    for f, p in zip(frames, pairs, strict=True):
+        b = altitude_bin(f.altitude_m)
+        if b is not None:
+            bins.setdefault(b, []).append(p)
+    d["by_altitude"] = {b: _frame_auc_summary(ps, [""] * len(ps), bootstrap=None)
+                        for b, ps in sorted(bins.items(), key=lambda kv: _bin_lo(kv[0]))}
+    # operating point: the model's val-chosen threshold, cells pooled
+    thr, source, val = operating_threshold(operating_points, tier, score)
+    s_all = concat_or_empty([p[0] for p in pairs])
+    y_all = concat_or_empty([p[1] for p in pairs]).astype(bool)
+    d["operating_point"] = {
+        "threshold": thr, "source": source, **val,
+        "false_safe_rate": false_safe_rate(s_all, y_all, threshold=thr) if s_all.size
+        else math.nan,
+        "safe_kept": true_safe_rate(s_all, y_all, threshold=thr) if s_all.size else math.nan,
+        "n_unsafe": int((~y_all).sum()), "n_safe": int(y_all.sum())}
+    d["site"] = _hazardous_site_success(frames, score, label_set)
+    area = [f for f in frames if not f.targets[label_set]["binary"]]
+    if area:
+        fs_pairs = []
+        for f in area:
+            s, t, keep = _cells(f, score, label_set)
+            fs_pairs.append((s[keep], t["safe_fraction"][keep]))
+        rhos = np.array([spearman(a, b) for a, b in fs_pairs])
+        ok = np.isfinite(rhos)
+        d["area"] = {
+            "spearman_safe_fraction": spearman(concat_or_empty([a for a, _ in fs_pairs]),
+                                               concat_or_empty([b for _, b in fs_pairs])),
+            "spearman_frame_mean": float(rhos[ok].mean()) if ok.any() else math.nan,
+            "n_frames": int(ok.sum()), "unsafe_threshold": AREA_UNSAFE_THRESHOLD}
+    return d
+
+
+def _bin_lo(label: str) -> float:
+    return float(label.lstrip(">").split("-")[0].split(" ")[0])
+
+
+def _hazardous_site_success(frames, score, label_set) -> dict:
+    """Best-scored eligible cell truly safe, only on frames with >= 20 % unsafe area."""
+    succ, rnd, excluded, none = [], [], 0, 0
+    for f in frames:
+        s, t, keep = _cells(f, score, label_set)
+        if not keep.any() or np.mean(1.0 - t["safe_fraction"][keep]) < SITE_MIN_UNSAFE_AREA:
+            excluded += 1
+            continue
+        elig = eligible_sites(f.observed, f.margin) & np.isfinite(s)
+        if not elig.any():
+            none += 1
+            continue
+        succ.append(site_success(s, t["safe"], elig))
+        rnd.append(random_site_success(t["safe"], elig))
+    return {"success": mean_or_nan(succ), "random": mean_or_nan(rnd), "n_frames": len(succ),
+            "n_frames_excluded": excluded, "n_frames_no_site": none,
+            "min_unsafe_area": SITE_MIN_UNSAFE_AREA}
+
+
+def headline(frames: list[FrameResult], *, label_set: str = "pose",
+             scores: Iterable[str] | None = None, operating_points: Mapping | None = None,
+             tiers: Iterable[int] = TIERS, bootstrap: Mapping | None = None) -> dict:
+    """The headline metrics per tier and score, frames scored one by one.
+
+    Parameters
+    ----------
+    frames : list of FrameResult
+        With ``targets[label_set]`` (:func:`~landsafe.datasets.evaluation.results.
+        label_targets`); frames without it are skipped.
+    label_set : "pose" or "terrain"
+    scores : score names (default: those of :data:`SCORES` that the frames carry, then
+        any others they carry)
+    operating_points : the model's ``operating_points`` ({tier: {score: {"threshold"}}})
+    bootstrap : {"n", "level", "seed"} (default :data:`BOOTSTRAP`)
+
+    Returns
+    -------
+    dict
+        ``{tier: {score: entry}}`` (tiers without frames left out). Each entry:
+        ``auc`` (mean of within-frame ROC-AUCs, unsafe positive), ``auc_ci95``
+        (bootstrap over terrains), ``n_frames`` / ``n_frames_undefined`` (frames
+        with one class only, skipped), ``n_terrains``, ``auc_pooled``,
+        ``at_or_below_chance`` (the mean or the interval's low end <= 0.5),
+        ``assessable`` (the same on assessable cells, plus ``coverage``: share of
+        observed cells that are assessable), ``by_cause`` (cells failing a cause
+        vs safe cells), ``by_altitude`` (frame-altitude bins), ``operating_point``
+        (threshold, its ``source``, false-safe rate and safe area kept, cells
+        pooled), ``site`` (success on frames with >= 20 % unsafe area) and, where
+        cells are larger than a footprint, ``area`` (Spearman of the score with the
+        safe-area fraction).
+    """
+    bootstrap = {**BOOTSTRAP, **(bootstrap or {})}
+    frames = [f for f in frames if label_set in f.targets]
+    if scores is None:
+        have = list(dict.fromkeys(k for f in frames for k in f.scores))
+        scores = [e for e in SCORES if e in have] + [e for e in have if e not in SCORES]
+    out: dict = {}
+    for tier in tiers:
+        tf = [f for f in frames if f.tier == tier]
+        if not tf:
+            continue
+        out[str(tier)] = {
+            e: _headline_entry([f for f in tf if e in f.scores], e, tier, label_set,
+                               operating_points, bootstrap)
+            for e in scores if any(e in f.scores for f in tf)}
+    return out
+
+
+def label_balance(frames: list[FrameResult], *, label_set: str = "pose",
+                  tiers: Iterable[int] = TIERS,
+                  thresholds=(0.0, 0.05, 0.1, 0.2, 0.3, 0.5)) -> dict:
+    """Class balance of the targets per tier (observed cells), so the threshold is visible.
+
+    Returns ``{tier: {binary, n_cells, unsafe_share, assessable_coverage,
+    area_unsafe_threshold, unsafe_share_at: {t: share of cells with unsafe fraction > t}}}``.
+    """
+    out = {}
+    for tier in tiers:
+        tf = [f for f in frames if f.tier == tier and label_set in f.targets]
+        if not tf:
+            continue
+        safe = concat_or_empty([f.targets[label_set]["safe"][f.observed] for f in tf])
+        uf = 1.0 - concat_or_empty([f.targets[label_set]["safe_fraction"][f.observed]
+                                    for f in tf])
+        ass = concat_or_empty([f.targets[label_set]["assessable"][f.observed] for f in tf])
+        out[str(tier)] = {
+            "binary": all(f.targets[label_set]["binary"] for f in tf),
+            "n_cells": int(safe.size),
+            "unsafe_share": float(np.mean(~safe.astype(bool))) if safe.size else math.nan,
+            "assessable_coverage": float(np.mean(ass)) if ass.size else math.nan,
+            "area_unsafe_threshold": AREA_UNSAFE_THRESHOLD,
+            "unsafe_share_at": {f"{t:g}": float(np.mean(uf > t + 1e-12)) if uf.size
+                                else math.nan for t in thresholds}}
     return out

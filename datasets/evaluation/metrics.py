@@ -50,6 +50,9 @@ __all__ = [
     "site_success",
     "random_site_success",
     "score_metrics",
+    "within_frame_aucs",
+    "terrain_bootstrap_ci",
+    "spearman",
 ]
 
 
@@ -409,3 +412,83 @@ def score_metrics(scores, safe, *, n_bins: int = 10, recall: float = 0.99) -> di
         if isinstance(v, float) and math.isnan(v) and reason is not None
     }
     return out
+
+
+def within_frame_aucs(frames) -> np.ndarray:
+    """ROC-AUC of each frame on its own (unsafe positive); nan where a frame has one class.
+
+    Parameters
+    ----------
+    frames : iterable of (scores (n,), safe (n,) bool)
+        One pair per frame, observed cells only (no NaN scores).
+
+    Returns
+    -------
+    (n_frames,) float
+        The headline is the mean of the finite values (frames without both classes
+        are skipped and counted by the caller).
+    """
+    return np.array([roc_auc(s, y) if undefined_reason(y) is None else math.nan
+                     for s, y in frames], dtype=float)
+
+
+def terrain_bootstrap_ci(values, groups, *, n_boot: int = 2000, level: float = 0.95,
+                         seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values``, resampling whole groups.
+
+    The unit of resampling is the group (the test terrain): ``n_boot`` times, as
+    many groups as there are are drawn with replacement and the statistic is the
+    mean of every value of the drawn groups (a group drawn twice counts twice).
+    One group gives the degenerate interval ``(mean, mean)``; no finite value gives
+    ``(nan, nan)``.
+
+    Parameters
+    ----------
+    values : (n,) float
+        Per-frame statistics (non-finite entries are ignored).
+    groups : (n,) hashable
+        The terrain of each value.
+    level : float in (0, 1)
+    seed : int
+        Seed of the resampling (the interval is reproducible).
+    """
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level = {level!r}: expected a number in (0, 1)")
+    if n_boot < 1:
+        raise ValueError(f"n_boot = {n_boot!r}: expected at least 1")
+    v = np.asarray(values, dtype=float).ravel()
+    g = np.asarray(groups, dtype=object).ravel()
+    if v.shape != g.shape:
+        raise ValueError(f"values ({v.size}) and groups ({g.size}) differ in size")
+    keep = np.isfinite(v)
+    v, g = v[keep], g[keep]
+    if v.size == 0:
+        return math.nan, math.nan
+    _, gid = np.unique(g.astype(str), return_inverse=True)
+    sums = np.bincount(gid, weights=v)
+    counts = np.bincount(gid).astype(float)
+    if sums.size == 1:
+        m = float(sums[0] / counts[0])
+        return m, m
+    draw = np.random.default_rng(seed).integers(0, sums.size, size=(n_boot, sums.size))
+    stats = sums[draw].sum(1) / counts[draw].sum(1)
+    lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
+def spearman(a, b) -> float:
+    """Spearman rank correlation: Pearson correlation of the average ranks of ``a`` and ``b``.
+
+    nan when either is constant or fewer than two values are given.
+    """
+    from scipy.stats import rankdata
+
+    x = np.asarray(a, dtype=float).ravel()
+    y = np.asarray(b, dtype=float).ravel()
+    if x.shape != y.shape:
+        raise ValueError(f"a ({x.size}) and b ({y.size}) differ in size")
+    if x.size < 2:
+        return math.nan
+    rx, ry = rankdata(x) - (x.size + 1) / 2, rankdata(y) - (y.size + 1) / 2
+    den = math.sqrt(float(np.sum(rx * rx) * np.sum(ry * ry)))
+    return float(np.sum(rx * ry) / den) if den > 0 else math.nan

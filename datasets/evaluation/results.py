@@ -1,6 +1,8 @@
 """The scored frames of an evaluation and how they are stored.
 
 * :class:`FrameResult`: one test frame's score grids, its truth and onboard masks;
+* :func:`label_targets`: what a frame is scored against, from one label set of a
+  sample (pose-consistent ``labels`` or terrain-fixed ``labels_terrain``);
 * ``frames/<sample>.npz``: :func:`save_frame` / :func:`load_frame`;
 * ``metrics.json``: :func:`write_metrics` (NaN written as ``null``);
 * :func:`timing_summary`: the per-stage times of the frames, for ``metrics.json``.
@@ -9,16 +11,22 @@
 from __future__ import annotations
 
 import json
+import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from landsafe.datasets.evaluation.targets import AREA_UNSAFE_THRESHOLD, cell_targets
 from landsafe.terrain.fileio import atomic_path, atomic_write_text, json_safe
+from landsafe.terrain.tables import CAUSES
 
-__all__ = ["FrameResult", "frame_result", "save_frame", "load_frame", "timing_summary",
-           "write_metrics"]
+__all__ = ["LABEL_SETS", "FrameResult", "label_targets", "sample_targets", "frame_result",
+           "save_frame", "load_frame", "timing_summary", "write_metrics"]
+
+#: Label sets of a sample: pose-consistent (the headline) and terrain-fixed, by attribute.
+LABEL_SETS = {"pose": "labels", "terrain": "labels_terrain"}
 
 
 @dataclass
@@ -47,6 +55,13 @@ class FrameResult:
     extra : {name: (ny, nx) float}
         Further layers of fault runs (``evidential_absent``: the evidential score
         with the failed sensor left out of the frame's active sensors).
+    terrain : str
+        Terrain id (the unit of the bootstrap over test terrains).
+    altitude_m : float
+        Frame altitude above ground, m (nan when unknown).
+    targets : {label set: dict}
+        :func:`label_targets` of each label set the sample has (``pose``,
+        ``terrain``); ``safe`` above is ``targets["pose"]["safe"]`` when present.
     """
 
     sample: str
@@ -59,14 +74,107 @@ class FrameResult:
     sensor_scores: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+    terrain: str = ""
+    altitude_m: float = math.nan
+    targets: dict = field(default_factory=dict)
 
 
-def frame_result(sample, out, margin: int, *, sensor_scores=None) -> FrameResult:
-    """The :class:`FrameResult` of a dataset sample and its onboard ``PipelineOutput``."""
+class _Fractions:
+    """A label set seen through :func:`cell_targets`: ``safe`` and ``safe_fraction``."""
+
+    def __init__(self, safe, safe_fraction):
+        self.safe, self.safe_fraction = safe, safe_fraction
+
+
+def label_targets(labels, cell_m: float, footprint_m: float) -> dict:
+    """What one frame is scored against, from one label set (``CellLabels``).
+
+    Keys absent from older datasets get defaults: ``safe_fraction`` from
+    ``1 - unsafe_fraction`` (or the binary ``safe`` when neither exists),
+    ``assessable`` / ``assessable_<cause>`` all True, ``<cause>_fraction`` from
+    the cause mask.
+
+    Returns
+    -------
+    dict
+        ``safe`` (bool, the target of :func:`~landsafe.datasets.evaluation.targets.
+        cell_targets`: the binary label for cells no larger than the footprint, else
+        unsafe fraction <= ``AREA_UNSAFE_THRESHOLD``), ``safe_fraction`` (float),
+        ``binary`` (bool), ``assessable`` (bool), ``causes`` ({cause: bool}, cells that
+        fail that cause: the cause mask for binary cells, ``<cause>_fraction >
+        AREA_UNSAFE_THRESHOLD`` for area cells) and ``assessable_causes``.
+    """
+    def get(name):
+        v = getattr(labels, name, None)
+        return None if v is None else np.asarray(v)
+
+    safe = get("safe")
+    if safe is None:
+        raise ValueError("labels: no 'safe' layer; cannot score this frame")
+    safe = safe.astype(bool)
+    sf = get("safe_fraction")
+    if sf is None:
+        uf = get("unsafe_fraction")
+        sf = safe.astype(float) if uf is None else 1.0 - uf.astype(float)
+    t = cell_targets(_Fractions(safe, sf.astype(float)), cell_m, footprint_m)
+    ones = np.ones(safe.shape, bool)
+    assessable = get("assessable")
+    assessable = ones if assessable is None else assessable.astype(bool)
+    causes, acauses = {}, {}
+    for c in CAUSES:
+        mask, frac = get(c), get(f"{c}_fraction")
+        if t["binary"] or frac is None:
+            causes[c] = (mask.astype(bool) if mask is not None
+                         else np.zeros(safe.shape, bool)) & ~t["safe"]
+        else:
+            causes[c] = frac.astype(float) > AREA_UNSAFE_THRESHOLD + 1e-12
+        a = get(f"assessable_{c}")
+        acauses[c] = assessable if a is None else a.astype(bool)
+    return {**t, "assessable": assessable, "causes": causes, "assessable_causes": acauses}
+
+
+def sample_targets(sample, notes: list | None = None) -> dict:
+    """``{label set: label_targets(...)}`` of a dataset sample (label sets it lacks skipped).
+
+    A missing terrain-fixed set is noted in ``notes`` (older datasets have one set).
+    """
+    cell, fp = float(sample.grid.cell), float(sample.lander.footprint_diameter_m)
+    out = {}
+    for name, attr in LABEL_SETS.items():
+        try:
+            labels = getattr(sample, attr)
+        except (AttributeError, KeyError):
+            if notes is not None:
+                notes.append(f"the dataset has no {attr} layer: the {name} label set is not "
+                             "scored")
+            continue
+        out[name] = label_targets(labels, cell, fp)
+    return out
+
+
+def _altitude(sample) -> float:
+    for d in (sample.record, sample.meta):
+        v = d.get("altitude_m") if isinstance(d, dict) else None
+        if isinstance(v, (int, float)):
+            return float(v)
+    return math.nan
+
+
+def frame_result(sample, out, margin: int, *, sensor_scores=None,
+                 targets: dict | None = None) -> FrameResult:
+    """The :class:`FrameResult` of a dataset sample and its onboard ``PipelineOutput``.
+
+    ``targets`` (from :func:`sample_targets`) is computed when not given; the frame's
+    ``safe`` is the pose-consistent target.
+    """
     extra = {"conflict": out.layers["conflict"]} if "conflict" in out.layers else {}
-    return FrameResult(sample.id, out.tier, out.scores, np.asarray(sample.labels.safe, bool),
+    targets = sample_targets(sample) if targets is None else targets
+    first = targets.get("pose") or next(iter(targets.values()), None)
+    safe = first["safe"] if first else np.asarray(sample.labels.safe, bool)
+    return FrameResult(sample.id, out.tier, out.scores, np.asarray(safe, bool),
                        out.observed, margin, out.layers.get("m_theta"),
-                       sensor_scores or {}, dict(out.timings), extra)
+                       sensor_scores or {}, dict(out.timings), extra,
+                       str(getattr(sample, "terrain", "")), _altitude(sample), targets)
 
 
 def save_frame(path: str | Path, f: FrameResult) -> None:
@@ -79,6 +187,10 @@ def save_frame(path: str | Path, f: FrameResult) -> None:
         arrays["m_theta"] = np.asarray(f.m_theta, np.float32)
     for k, v in f.extra.items():
         arrays[f"extra_{k}"] = np.asarray(v, np.float32)
+    for name, t in f.targets.items():
+        arrays[f"target_{name}_safe"] = np.asarray(t["safe"], bool)
+        arrays[f"target_{name}_safe_fraction"] = np.asarray(t["safe_fraction"], np.float32)
+        arrays[f"target_{name}_assessable"] = np.asarray(t["assessable"], bool)
     arrays["tier"] = np.int8(f.tier)
     arrays["margin"] = np.int16(f.margin)
     with atomic_path(path, suffix=".npz") as tmp:
