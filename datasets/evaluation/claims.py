@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 
-from landsafe.fusion.names import ENGINES, FUSIONS, SCORES, TIER_KEYS
+from landsafe.fusion.names import ENGINES, FUSIONS, TIER_KEYS
 
-__all__ = ["check_claims", "lookup", "as_number"]
+__all__ = ["check_claims", "chance_findings", "lookup", "as_number"]
 
 
 def lookup(d: dict | None, dotted: str):
@@ -199,11 +199,14 @@ def _claim_evidential_failure(m):
 
 
 def _claim_fusion_beats_engines(m):
-    tiers = _tiers_with(m, SCORES, "roc_auc")
+    have = m.get("engines") or {}
+    engines = [e for e in ENGINES if e in have]
+    fusions = [e for e in FUSIONS if e in have]
+    tiers = _tiers_with(m, engines + fusions, "roc_auc") if engines and fusions else []
     flags, parts, nums = [], [], {}
     for t in tiers:
-        se = {e: as_number(m["engines"][e][t]["roc_auc"]) for e in ENGINES}
-        fu = {e: as_number(m["engines"][e][t]["roc_auc"]) for e in FUSIONS}
+        se = {e: as_number(m["engines"][e][t]["roc_auc"]) for e in engines}
+        fu = {e: as_number(m["engines"][e][t]["roc_auc"]) for e in fusions}
         be, bf = max(se, key=se.get), max(fu, key=fu.get)
         nums[t] = {"best_engine": be, "best_engine_auc": se[be], "best_fusion": bf,
                    "best_fusion_auc": fu[bf]}
@@ -214,6 +217,61 @@ def _claim_fusion_beats_engines(m):
                   "Decision fusion gives a more definitive decision than any single engine "
                   "(section 6): the best fusion's ROC-AUC beats the best engine's.",
                   _verdict(flags), "; ".join(parts) or "no tier with every engine scored", nums)
+
+
+def _fmt_ci(d: dict) -> str:
+    ci = d.get("auc_ci95") or [None, None]
+    lo, hi = as_number(ci[0]), as_number(ci[1])
+    return f"[{lo:.3f}, {hi:.3f}]" if math.isfinite(lo) and math.isfinite(hi) else "[—]"
+
+
+def chance_findings(metrics: dict, *, label_set: str = "pose") -> list[dict]:
+    """Every (feature set, tier, score) whose headline AUC is at or below chance.
+
+    At or below chance: the mean within-frame AUC is <= 0.5 or its 95 % interval
+    over test terrains reaches down to 0.5 (it includes or lies below chance).
+
+    Returns
+    -------
+    list of dict
+        ``feature_set, tier, score, auc, auc_ci95, text`` (``text`` a plain sentence).
+    """
+    out = []
+    for fs, by_ls in (metrics.get("headline") or {}).items():
+        for t, by_score in sorted((by_ls.get(label_set) or {}).items()):
+            for e, d in by_score.items():
+                auc = as_number(d.get("auc"))
+                if not math.isfinite(auc) or not d.get("at_or_below_chance"):
+                    continue
+                below = auc <= 0.5 or as_number((d.get("auc_ci95") or [math.nan])[1]) < 0.5
+                out.append({"feature_set": fs, "tier": t, "score": e, "auc": auc,
+                            "auc_ci95": d.get("auc_ci95"),
+                            "text": f"tier {t}, {e} ({fs} features): mean within-frame AUC "
+                                    f"{auc:.3f} {_fmt_ci(d)} is "
+                                    + ("below chance" if below else
+                                       "not distinguishable from chance (its interval "
+                                       "includes 0.5)")})
+    return out
+
+
+def _claim_above_chance(m):
+    found = chance_findings(m)
+    scored = [(fs, t, e) for fs, by_ls in (m.get("headline") or {}).items()
+              for t, by_score in (by_ls.get("pose") or {}).items()
+              for e, d in by_score.items() if math.isfinite(as_number(d.get("auc")))]
+    if not scored:
+        verdict = "undetermined"
+    elif not found:
+        verdict = "supported"
+    else:
+        verdict = "not supported" if len(found) == len(scored) else "partly supported"
+    evidence = ("; ".join(f["text"] for f in found) if found else
+                f"all {len(scored)} headline AUC intervals lie above 0.5" if scored else
+                "no headline AUC (metrics.json has no 'headline' table)")
+    return _claim("above_chance",
+                  "Every engine and fusion finds unsafe cells better than chance in every tier "
+                  "(mean within-frame AUC, 95 % interval over test terrains above 0.5).",
+                  verdict, evidence, {"at_or_below_chance": found, "n_scored": len(scored)})
 
 
 def check_claims(metrics: dict) -> list[dict]:
@@ -237,4 +295,5 @@ def check_claims(metrics: dict) -> list[dict]:
         *_claims_fusion(metrics),
         _claim_evidential_failure(metrics),
         _claim_fusion_beats_engines(metrics),
+        _claim_above_chance(metrics),
     ]

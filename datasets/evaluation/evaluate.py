@@ -1,24 +1,33 @@
 """Evaluate the engines and decision fusion on a dataset's test split.
 
-The evaluation runs the onboard pipeline (features -> fuzzy, Bayes,
-evidential -> min, max, avg, learned;
+The evaluation runs the onboard pipeline of every feature set the model holds
+(features -> fuzzy, Bayes, evidential, ... -> decision fusions;
 :class:`landsafe.fusion.pipeline.OnboardPipeline`) on every test frame, then
 scores it against the truth. Evaluation code may read the truth layers; the
 pipeline it calls never does.
 
 Outputs in ``RESULTS/``:
 
-* ``metrics.json``: ``{"engines": {ENGINE: {TIER: {metric: value}}}, ...}``
-  with ENGINE in fuzzy, bayes, evidential, min, max, avg, learned and TIER in
-  "1", "2", "3", plus sensor-fault runs, the evidential engine under failed
-  sensors, sensor agreement, timings, detector quality, registration error,
-  the claims of the paper checked, and the list of figures. Undefined values
-  are ``null`` with the reason under ``undefined``; what the evaluation had to
-  do without (a terrain it could not rebuild, a missing hazard catalogue) is
-  listed under ``warnings``.
-* ``frames/<sample>.npz``: the per-frame score grids of every engine, the
-  truth (``safe``), the ``observed`` mask and the evidential ``m_theta``.
-* ``figures/*.png``.
+* ``metrics.json``:
+
+  - ``headline``: ``{FEATURE_SET: {LABEL_SET: {TIER: {SCORE: entry}}}}`` with
+    LABEL_SET ``pose`` (pose-consistent labels, the headline) and ``terrain``
+    (terrain-fixed), each entry from
+    :func:`landsafe.datasets.evaluation.aggregate.headline` (mean of within-frame
+    AUCs with a bootstrap interval over test terrains, pooled AUC, assessable AUC and
+    coverage, AUC per cause and altitude, the val operating point, site success on
+    hazardous frames, Spearman against the safe-area fraction);
+  - ``labels``: the class balance of each label set per tier;
+  - ``engines``: the pooled cell metrics of the default feature set ``{SCORE:
+    {TIER: {metric: value}}}`` (``engines_by_feature_set`` for every set), which the
+    paper's claims, the fault runs and the figures read;
+  - sensor-fault runs, the evidential engine under failed sensors, sensor
+    agreement, timings, detector quality, registration error (default feature set),
+    the claims of the paper checked, and the list of figures. Undefined values are
+    ``null``; what the evaluation had to do without is listed under ``warnings``.
+* ``frames/<feature set>/<sample>.npz``: the per-frame score grids of every engine,
+  the targets, the ``observed`` mask and the evidential ``m_theta``.
+* ``figures/*.png`` (default feature set).
 """
 
 from __future__ import annotations
@@ -30,7 +39,15 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.datasets.evaluation.aggregate import aggregate, agreement_stats
+from landsafe.datasets.evaluation.aggregate import (
+    ALTITUDE_BINS_M,
+    BOOTSTRAP,
+    SITE_MIN_UNSAFE_AREA,
+    aggregate,
+    agreement_stats,
+    headline,
+    label_balance,
+)
 from landsafe.datasets.evaluation.claims import check_claims
 from landsafe.datasets.evaluation.faults import fault_metrics, run_faults
 from landsafe.datasets.evaluation.figure_set import (
@@ -41,11 +58,14 @@ from landsafe.datasets.evaluation.figure_set import (
 )
 from landsafe.datasets.evaluation.metrics import footprint_margin_cells
 from landsafe.datasets.evaluation.results import (
+    LABEL_SETS,
     frame_result,
+    sample_targets,
     save_frame,
     timing_summary,
     write_metrics,
 )
+from landsafe.datasets.evaluation.targets import AREA_UNSAFE_THRESHOLD
 from landsafe.datasets.evaluation.train import load_calibrators
 from landsafe.datasets.evaluation.truth_scores import (
     merge_detector_scores,
@@ -56,12 +76,34 @@ from landsafe.datasets.evaluation.truth_scores import (
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import open_dataset
 from landsafe.fusion.model import load_model
-from landsafe.fusion.names import SCORES, TIERS
+from landsafe.fusion.names import TIERS
 from landsafe.fusion.pipeline import OnboardPipeline
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import json_safe
+from landsafe.terrain.tables import DEFAULT_FEATURE_SET
 
-__all__ = ["evaluate"]
+__all__ = ["evaluate", "model_feature_sets"]
+
+
+def model_feature_sets(model: dict) -> dict:
+    """``{feature set: {"pipeline", "operating_points", "calibrators"}}``, default set first.
+
+    A model holds one pipeline per feature set under ``model["feature_sets"][name]``;
+    a model of one pipeline (older files) gives that one, named by its
+    ``feature_set`` key (``"default"`` when it has none).
+    """
+    sets = model.get("feature_sets")
+    if isinstance(sets, dict) and sets:
+        first = model.get("default_feature_set", DEFAULT_FEATURE_SET)
+        return {name: {"pipeline": OnboardPipeline.from_model(model, feature_set=name),
+                       "operating_points": (sets[name] or {}).get("operating_points") or {},
+                       "calibrators": load_calibrators(sets[name] or {})
+                       or load_calibrators(model)}
+                for name in sorted(sets, key=lambda n: (n != first, n))}
+    return {str(model.get("feature_set", "default")): {
+        "pipeline": OnboardPipeline.from_model(model),
+        "operating_points": model.get("operating_points") or {},
+        "calibrators": load_calibrators(model)}}
 
 
 def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Path, *,
@@ -92,29 +134,41 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
     if not samples:
         raise LandsafeError(f"{dataset_dir}: the {split} split is empty; nothing to evaluate")
     model = load_model(model_path)
-    pipeline = OnboardPipeline.from_model(model)
-    calibrators = load_calibrators(model)
+    sets = model_feature_sets(model)
+    default_set = next(iter(sets))
+    pipeline = sets[default_set]["pipeline"]
     by_id = {s.id: s for s in samples}
     groups = {s.id: f"{s.meta.get('terrain')}/{s.meta.get('descent')}" for s in samples}
     nominal, features_of, det_acc = [], {}, {}
+    by_set: dict = {name: [] for name in sets}
     reg: dict = defaultdict(lambda: defaultdict(list))
     rng = np.random.default_rng(seed)
     notes: list[str] = []
     terrains: dict = {}
     catalogues: dict = {}
     with progress_bar(progress) as bar:
-        task = bar.add_task(f"{split}: onboard pipeline", total=len(samples))
+        task = bar.add_task(f"{split}: onboard pipeline ({', '.join(sets)})",
+                            total=len(samples))
         for s in samples:
             obs, meta, grid, lander = s.onboard_inputs()
+            targets = sample_targets(s, notes)
+            for name, entry in sets.items():
+                if name == default_set:
+                    continue
+                out = entry["pipeline"].run(obs, meta, grid, lander)
+                f = frame_result(s, out, _margin(lander, grid), targets=targets)
+                by_set[name].append(f)
+                save_frame(out_dir / "frames" / name / f"{s.id}.npz", f)
             out = pipeline.run(obs, meta, grid, lander)
             t = time.perf_counter()
             ctx = pipeline.context(meta, out.aux, lander)
             sens = pipeline.sensor_scores(out.features, ctx)
             out.timings["agreement_eval"] = time.perf_counter() - t
-            f = frame_result(s, out, _margin(lander, grid), sensor_scores=sens)
+            f = frame_result(s, out, _margin(lander, grid), sensor_scores=sens, targets=targets)
             nominal.append(f)
+            by_set[default_set].append(f)
             features_of[s.id] = out.features
-            save_frame(out_dir / "frames" / f"{s.id}.npz", f)
+            save_frame(out_dir / "frames" / default_set / f"{s.id}.npz", f)
             terrain_id = s.meta.get("terrain")
             if terrain_id not in terrains:  # one rebuild and one catalogue read per terrain
                 terrains[terrain_id] = terrain_of(s, notes)
@@ -132,9 +186,23 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
         if faults:
             fault_frames, fault_noise = run_faults(pipeline, samples, nominal, rng,
                                                    progress=bar, label=split)
-    engines_metrics = aggregate(nominal, calibrators=calibrators)
+    engines_by_set = {name: aggregate(fr, calibrators=sets[name]["calibrators"])
+                      for name, fr in by_set.items()}
+    engines_metrics = engines_by_set[default_set]
+    label_sets = [k for k in LABEL_SETS if any(k in f.targets for f in nominal)]
     metrics: dict = {
-        "schema": "landsafe.metrics", "schema_version": 1,
+        "schema": "landsafe.metrics", "schema_version": 2,
+        "evaluation": {
+            "feature_sets": list(sets), "default_feature_set": default_set,
+            "label_sets": label_sets, "headline_label_set": "pose",
+            "bootstrap": dict(BOOTSTRAP), "area_unsafe_threshold": AREA_UNSAFE_THRESHOLD,
+            "site_min_unsafe_area": SITE_MIN_UNSAFE_AREA,
+            "altitude_bins_m": [e for e in ALTITUDE_BINS_M if math.isfinite(e)]},
+        "headline": {name: {ls: headline(fr, label_set=ls,
+                                         operating_points=sets[name]["operating_points"])
+                            for ls in label_sets}
+                     for name, fr in by_set.items()},
+        "labels": {ls: label_balance(nominal, label_set=ls) for ls in label_sets},
         "dataset": {"path": str(Path(dataset_dir).resolve()), "split": split,
                     "name": _recipe_name(ds),
                     "frames_per_tier": {str(t): sum(f.tier == t for f in nominal)
@@ -142,6 +210,7 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
         "model": {"path": str(Path(model_path).resolve()),
                   "provenance": model.get("provenance", {})},
         "engines": engines_metrics,
+        "engines_by_feature_set": engines_by_set,
         "agreement": agreement_stats(nominal),
         "timings": timing_summary(nominal),
     }
@@ -182,16 +251,18 @@ def _recipe_name(ds) -> str:
 
 def _summary_lines(metrics: dict) -> list[str]:
     lines = []
-    for t in ("1", "2", "3"):
-        n = metrics["dataset"]["frames_per_tier"].get(t, 0)
-        if not n:
-            lines.append(f"tier {t}: no test frames")
-            continue
-        aucs = ", ".join(
-            f"{e} {metrics['engines'][e][t]['roc_auc']:.3f}" for e in SCORES
-            if isinstance(metrics["engines"][e][t]["roc_auc"], float)
-            and math.isfinite(metrics["engines"][e][t]["roc_auc"]))
-        lines.append(f"tier {t}: {n} frames; ROC-AUC {aucs or 'undefined'}")
+    ev = metrics.get("evaluation") or {}
+    for name in ev.get("feature_sets", ()):
+        h = (metrics.get("headline") or {}).get(name, {}).get("pose", {})
+        for t in ("1", "2", "3"):
+            n = metrics["dataset"]["frames_per_tier"].get(t, 0)
+            if not n:
+                lines.append(f"[{name}] tier {t}: no test frames")
+                continue
+            aucs = ", ".join(f"{e} {d['auc']:.3f}" for e, d in (h.get(t) or {}).items()
+                             if isinstance(d.get("auc"), float) and math.isfinite(d["auc"]))
+            lines.append(f"[{name}] tier {t}: {n} frames; mean within-frame ROC-AUC "
+                         f"{aucs or 'undefined'}")
     tm = metrics.get("timings", {})
     if tm:
         lines.append("median time per frame: " + ", ".join(

@@ -142,7 +142,7 @@ def run_faults(pipeline, samples, nominal: list[FrameResult], rng: np.random.Gen
                     bad, info = perturb_observation(obs, sensor, mode, rng)
                     noise[key].append(info)
                     out = pipeline.run(bad, meta, grid, lander)
-                    fr = frame_result(s, out, nom.margin)
+                    fr = frame_result(s, out, nom.margin, targets=nom.targets or None)
                     if mode == "failed":
                         ctx = pipeline.context(
                             {**meta, "active": [a for a in meta.get("active", SENSORS)

@@ -1,10 +1,13 @@
-"""The evaluation report: claims checked with numbers, metrics table, HTML and Markdown.
+"""The evaluation report: headline tables, chance findings, claims, HTML and Markdown.
 
 :func:`write_report` writes ``report.html`` (self-contained: every figure
 embedded as base64 PNG) and ``report.md`` (figures linked beside it) into the
-results folder, with the paper's claims as
+results folder: the headline table (tier x score x feature set), where an
+engine is at or below chance, the per-tier tables (AUC per cause and altitude,
+Spearman) of every feature set, the pooled metrics, and the paper's claims as
 :func:`landsafe.datasets.evaluation.claims.check_claims` judges them.
-:func:`format_table` is the metrics table as text.
+:func:`format_table` is the headline table as text (``landsafe report
+--print-table``).
 """
 
 from __future__ import annotations
@@ -12,18 +15,23 @@ from __future__ import annotations
 import base64
 import html
 import json
+import math
 from pathlib import Path
 
-from landsafe.datasets.evaluation.claims import check_claims, lookup
+from landsafe.datasets.evaluation.claims import as_number, chance_findings, check_claims, lookup
 from landsafe.fusion.names import SCORES, TIER_KEYS, TIER_SENSORS
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import atomic_write_text
+from landsafe.terrain.tables import CAUSES
 
 __all__ = [
     "TABLE_COLUMNS",
     "load_metrics",
+    "headline_table",
+    "tier_table",
     "metrics_table",
     "format_table",
+    "format_pooled_table",
     "fault_table",
     "write_report",
 ]
@@ -60,6 +68,97 @@ def load_metrics(results_dir: str | Path) -> dict:
     return data
 
 
+def _num(v, fmt=".3f") -> str:
+    x = as_number(v)
+    return format(x, fmt) if math.isfinite(x) else "—"
+
+
+def _score_order(names) -> list[str]:
+    names = list(dict.fromkeys(names))
+    return [e for e in SCORES if e in names] + [e for e in names if e not in SCORES]
+
+
+HEADLINE_HEADER = ["tier", "score", "features", "AUC [95% CI]", "pooled", "assessable (cov)",
+                   "false-safe @op", "safe kept @op", "site ≥20%", "Spearman"]
+
+HEADLINE_NOTE = ("AUC = mean of within-frame ROC-AUCs (unsafe cells positive; frames with one "
+                 "class skipped), [95 % bootstrap interval over test terrains]; pooled = cells "
+                 "of all frames together. assessable = the same on cells whose hazards the "
+                 "sensors could resolve (cov = share of observed cells assessable). @op = at "
+                 "the model's threshold chosen on val for false-safe ≤ 1 % († = no threshold in "
+                 "the model, 0.5 used). site ≥20% = best-scored cell truly safe, frames with ≥ "
+                 "20 % unsafe area only. Spearman = rank correlation of the score with the "
+                 "safe-area fraction (tiers scored on the area label). ≤ chance = the AUC or "
+                 "its interval reaches 0.5.")
+
+
+def headline_table(metrics: dict, *, label_set: str = "pose"):
+    """Header and rows of the headline table: tier x score x feature set (label set given)."""
+    hl = metrics.get("headline") or {}
+    sets = list(hl)
+    rows = []
+    for t in TIER_KEYS:
+        names = [e for fs in sets for e in ((hl[fs].get(label_set) or {}).get(t) or {})]
+        for e in _score_order(names):
+            for fs in sets:
+                d = lookup(hl, f"{fs}.{label_set}.{t}.{e}")
+                if d is None:
+                    continue
+                ci = d.get("auc_ci95") or [None, None]
+                auc = _num(d.get("auc"))
+                if auc != "—":
+                    auc += f" [{_num(ci[0])}, {_num(ci[1])}]"
+                if d.get("at_or_below_chance"):
+                    auc += " ≤ chance"
+                a = d.get("assessable") or {}
+                op = d.get("operating_point") or {}
+                mark = "†" if op.get("source") == "fallback" else ""
+                rows.append([t, e, fs, auc, _num(d.get("auc_pooled")),
+                             f"{_num(a.get('auc'))} ({_num(a.get('coverage'), '.0%')})",
+                             _num(op.get("false_safe_rate")) + mark,
+                             _num(op.get("safe_kept")) + mark,
+                             _num(lookup(d, "site.success"), ".2f")
+                             + f" ({lookup(d, 'site.n_frames') or 0})",
+                             _num(lookup(d, "area.spearman_safe_fraction"))])
+    return list(HEADLINE_HEADER), rows
+
+
+def tier_table(metrics: dict, tier: str, *, label_set: str = "pose"):
+    """One tier's detail, rows score x feature set: AUC per cause and per altitude bin."""
+    hl = metrics.get("headline") or {}
+    entries = {fs: (by.get(label_set) or {}).get(tier) or {} for fs, by in hl.items()}
+    bins = list(dict.fromkeys(b for by_s in entries.values() for d in by_s.values()
+                              for b in (d.get("by_altitude") or {})))
+    header = ["score", "features", "AUC", *[f"{c} (n)" for c in CAUSES],
+              *[f"alt {b}" for b in bins]]
+    rows = []
+    for e in _score_order(e for by_s in entries.values() for e in by_s):
+        for fs, by_s in entries.items():
+            d = by_s.get(e)
+            if d is None:
+                continue
+            causes = [f"{_num(lookup(d, f'by_cause.{c}.auc'))} "
+                      f"({lookup(d, f'by_cause.{c}.n_cells') or 0})" for c in CAUSES]
+            alts = [_num(lookup(d, f"by_altitude.{b}.auc")) for b in bins]
+            rows.append([e, fs, _num(d.get("auc")), *causes, *alts])
+    return header, rows
+
+
+def _label_rows(metrics: dict) -> tuple[list[str], list[list[str]]]:
+    header = ["labels", "tier", "target", "cells", "unsafe share", "assessable",
+              "unsafe share at unsafe fraction > 0 / 0.05 / 0.1 / 0.2 / 0.3 / 0.5"]
+    rows = []
+    for ls, by_t in (metrics.get("labels") or {}).items():
+        for t, d in by_t.items():
+            at = d.get("unsafe_share_at") or {}
+            target = ("binary label" if d.get("binary") else
+                      f"unsafe fraction > {as_number(d.get('area_unsafe_threshold')):g}")
+            rows.append([ls, t, target, str(d.get("n_cells", 0)), _num(d.get("unsafe_share")),
+                         _num(d.get("assessable_coverage")),
+                         " / ".join(_num(v) for v in at.values())])
+    return header, rows
+
+
 def metrics_table(metrics: dict) -> tuple[list[str], list[list[str]]]:
     """The engine × tier metrics table as header and string rows ('—' for null)."""
     header = ["engine", "tier"] + [h for _, h, _ in TABLE_COLUMNS]
@@ -85,25 +184,48 @@ TABLE_FOOTNOTE = ("* Brier/ECE of a score that is not a probability (fuzzy, evid
                   "their min/max/avg): uncalibrated; 'cal' = after isotonic calibration on val.")
 
 
-def _fixed_width_row(row: list[str], widths: list[int]) -> str:
-    """One table row: engine and tier left-aligned, the numbers right-aligned."""
-    return "  ".join(c.rjust(w) if i > 1 else c.ljust(w)
-                     for i, (c, w) in enumerate(zip(row, widths, strict=True)))
-
-
-def format_table(metrics: dict) -> str:
-    """The metrics table as fixed-width text (what ``landsafe report --print-table`` prints)."""
-    header, rows = metrics_table(metrics)
+def _text_table(header, rows, *, left: int = 2, group: int = 0) -> list[str]:
+    """Fixed width: the first ``left`` columns left-aligned; a blank line where column
+    ``group`` changes."""
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    out = [_fixed_width_row(header, widths), "  ".join("-" * w for w in widths)]
+
+    def line(r):
+        return "  ".join(c.ljust(w) if i < left else c.rjust(w)
+                         for i, (c, w) in enumerate(zip(r, widths, strict=True))).rstrip()
+
+    out = [line(header), "  ".join("-" * w for w in widths)]
     last = None
     for r in rows:
-        if last is not None and r[0] != last:
+        if last is not None and r[group] != last:
             out.append("")
-        out.append(_fixed_width_row(r, widths))
-        last = r[0]
-    out += ["", TABLE_FOOTNOTE]
+        out.append(line(r))
+        last = r[group]
+    return out
+
+
+def format_table(metrics: dict, *, label_set: str = "pose") -> str:
+    """The headline table as fixed-width text (what ``landsafe report --print-table`` prints).
+
+    Falls back to the pooled table (:func:`format_pooled_table`) for a metrics file
+    without a ``headline`` section (written before schema version 2).
+    """
+    if not metrics.get("headline"):
+        return format_pooled_table(metrics)
+    header, rows = headline_table(metrics, label_set=label_set)
+    what = {"pose": "pose-consistent labels", "terrain": "terrain-fixed labels"}.get(
+        label_set, label_set)
+    out = [f"Headline ({what}), test split", *_text_table(header, rows, left=3)]
+    found = chance_findings(metrics, label_set=label_set)
+    out += ["", "At or below chance:"] + ([f"  {f['text']}" for f in found] or [
+        "  none: every headline AUC interval lies above 0.5"])
+    out += ["", HEADLINE_NOTE]
     return "\n".join(out)
+
+
+def format_pooled_table(metrics: dict) -> str:
+    """The pooled engine x tier metrics table (default feature set) as fixed-width text."""
+    header, rows = metrics_table(metrics)
+    return "\n".join([*_text_table(header, rows), "", TABLE_FOOTNOTE])
 
 
 _FAULT_COLUMNS = (("roc_auc", "ΔAUC"), ("false_safe_rate", "Δfalse-safe"),
@@ -202,6 +324,43 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
     if info:
         parts.append("<h2>Data</h2>" + _html_table(["key", "value"], _kv_rows(info)))
         md += ["## Data", "", _md_table(["key", "value"], _kv_rows(info)), ""]
+    if metrics.get("headline"):
+        for ls, what in (("pose", "pose-consistent labels (headline)"),
+                         ("terrain", "terrain-fixed labels")):
+            hh, hr = headline_table(metrics, label_set=ls)
+            if not hr:
+                continue
+            title_ls = f"Headline: {what}, test split"
+            parts.append(f"<h2>{html.escape(title_ls)}</h2><p>{html.escape(HEADLINE_NOTE)}"
+                         "</p>" + _html_table(hh, hr))
+            md += [f"## {title_ls}", "", HEADLINE_NOTE, "", _md_table(hh, hr), ""]
+            if ls == "pose":
+                found = chance_findings(metrics)
+                items = [f["text"] for f in found] or [
+                    "No engine or fusion is at or below chance: every headline AUC interval "
+                    "lies above 0.5."]
+                parts.append("<h2>Where an engine is at or below chance</h2><ul>" + "".join(
+                    f"<li>{html.escape(x)}</li>" for x in items) + "</ul>")
+                md += ["## Where an engine is at or below chance", "",
+                       *(f"- {x}" for x in items), ""]
+        for t in TIER_KEYS:
+            th, tr = tier_table(metrics, t)
+            if not tr:
+                continue
+            cap = (f"Tier {t}, pose-consistent labels: mean within-frame AUC per cause "
+                   "(cells failing that cause against safe cells; n = cells failing it) and "
+                   "per frame-altitude bin, every feature set")
+            parts.append(f"<h3>{html.escape(cap)}</h3>" + _html_table(th, tr))
+            md += [f"### {cap}", "", _md_table(th, tr), ""]
+        lh, lr = _label_rows(metrics)
+        if lr:
+            lnote = ("Class balance of the targets on observed test cells. Cells no larger "
+                     "than a footprint are scored on their binary label; larger cells count "
+                     "as unsafe when more than the stated share of their landing area is "
+                     "unsafe (the other thresholds show how the balance would move).")
+            parts.append(f"<h2>Targets</h2><p>{html.escape(lnote)}</p>"
+                         + _html_table(lh, lr))
+            md += ["## Targets", "", lnote, "", _md_table(lh, lr), ""]
     parts.append("<h2>The paper's claims, tested</h2><ul>")
     md += ["## The paper's claims, tested", ""]
     for c in claims:
@@ -219,9 +378,11 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
              "margin from unobserved cells and the grid edge) is truly safe, mean over test "
              "frames; 'site rnd' = a random eligible cell (expected value). Unobserved cells "
              "are excluded and counted. " + TABLE_FOOTNOTE)
-    parts.append(f"<h2>Metrics (test split)</h2><p>{html.escape(notes)}</p>"
+    default = (metrics.get("evaluation") or {}).get("default_feature_set")
+    pooled = "Pooled metrics (test split" + (f", {default} features)" if default else ")")
+    parts.append(f"<h2>{html.escape(pooled)}</h2><p>{html.escape(notes)}</p>"
                  + _html_table(header, rows))
-    md += ["## Metrics (test split)", "", notes, "", _md_table(header, rows), ""]
+    md += [f"## {pooled}", "", notes, "", _md_table(header, rows), ""]
     if metrics.get("faults"):
         fh, fr = fault_table(metrics)
         fnote = ("Each sensor in turn failed (no data) or degraded (noise x5, 20 % dropouts) "

@@ -3,6 +3,7 @@
 import base64
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,10 +13,16 @@ from matplotlib.colors import to_rgb
 from landsafe.datasets.evaluation import figures as Fg
 from landsafe.datasets.evaluation import metrics as M
 from landsafe.datasets.evaluation import report as R
-from landsafe.datasets.evaluation.aggregate import aggregate, agreement_stats
+from landsafe.datasets.evaluation.aggregate import aggregate, agreement_stats, headline
 from landsafe.datasets.evaluation.claims import check_claims
 from landsafe.datasets.evaluation.faults import evidential_fault_summary, fault_summary
-from landsafe.datasets.evaluation.results import FrameResult, load_frame, save_frame, write_metrics
+from landsafe.datasets.evaluation.results import (
+    FrameResult,
+    label_targets,
+    load_frame,
+    save_frame,
+    write_metrics,
+)
 from landsafe.fusion.names import SCORES, TIER_KEYS
 from landsafe.terrain.fileio import json_safe
 
@@ -39,7 +46,9 @@ def _frames(rng, n=3, shape=(16, 16)):
                 "avg": np.mean(list(scores.values()), axis=0),
             })
             scores["learned"] = scores["avg"]
-            frames.append(FrameResult(f"f{k}t{tier}", tier, scores, safe, observed, 1))
+            targets = {"pose": label_targets(SimpleNamespace(safe=safe), 2.0, 4.0)}
+            frames.append(FrameResult(f"f{k}t{tier}", tier, scores, safe, observed, 1,
+                                      terrain=f"t{k}", altitude_m=400.0, targets=targets))
     return frames
 
 
@@ -176,8 +185,14 @@ def synthetic_results(tmp_path_factory):
     figs["roc"] = Fg.figure_roc(out / "figures" / "roc.png", cells=cells)
     figs["reliability"] = Fg.figure_reliability(out / "figures" / "rel.png", cells=cells)
     figs["histograms"] = Fg.figure_histograms(out / "figures" / "hist.png", cells=cells)
+    # a second feature set whose evidential engine is inverted (below chance)
+    other = [FrameResult(fr.sample, fr.tier, {**fr.scores, "evidential": 1 - fr.scores["fuzzy"]},
+                         fr.safe, fr.observed, 1, terrain=fr.terrain, altitude_m=fr.altitude_m,
+                         targets=fr.targets) for fr in frames]
     metrics = {"engines": agg, "figures": {k: str(p.relative_to(out)) for k, p in figs.items()},
-               "dataset": {"name": "synthetic"}}
+               "dataset": {"name": "synthetic"},
+               "headline": {"landsafe": {"pose": headline(other)},
+                            "paper": {"pose": headline(frames)}}}
     write_metrics(out, metrics)
     return out, metrics
 
@@ -198,9 +213,18 @@ def test_report_embeds_every_figure(synthetic_results):
 def test_print_table_and_claims(synthetic_results):
     out, _ = synthetic_results
     metrics = R.load_metrics(out)
-    text = R.format_table(metrics)
+    text = R.format_pooled_table(metrics)
     assert text.splitlines()[0].split()[:3] == ["engine", "tier", "AUC"]
     assert len([ln for ln in text.splitlines() if ln.startswith("learned")]) == 3
+    head = R.format_table(metrics).splitlines()
+    assert head[1].split()[:4] == ["tier", "score", "features", "AUC"]
+    # tier x score x feature set: both feature sets side by side for every score
+    rows = [ln.split() for ln in head[3:] if ln[:1] in "123" and ln.strip()]
+    assert len(rows) == 3 * len(SCORES) * 2
+    assert {(r[1], r[2]) for r in rows if r[0] == "2"} == {(e, fs) for e in SCORES
+                                                            for fs in ("landsafe", "paper")}
+    perfect = next(r for r in rows if r[:3] == ["3", "fuzzy", "paper"])
+    assert perfect[3:6] == ["1.000", "[1.000,", "1.000]"]
     claims = {c["id"]: c for c in check_claims(metrics)}
     # fuzzy is perfect (0.1/0.9: no moderate cells), so it is NOT the most moderate engine
     assert claims["fuzzy_moderate"]["verdict"] == "not supported"
@@ -241,7 +265,8 @@ def test_cli_report_prints_table_and_path(synthetic_results, capsys):
     out, _ = synthetic_results
     assert main(["report", str(out), "--print-table"]) == 0
     text = capsys.readouterr().out
-    assert "engine" in text.splitlines()[0] and "AUC" in text.splitlines()[0]
+    assert text.splitlines()[0].startswith("Headline (pose-consistent labels)")
+    assert "AUC [95% CI]" in text.splitlines()[1]
     assert f"report: {(out / 'report.html').resolve()}" in text
     assert "[supported] Minimum decision fusion is conservative" in text
 
@@ -279,3 +304,23 @@ def test_fault_table_rows_only_where_the_sensor_is_active(rng):
     assert fuzzy2[3] == "-0.500"  # perfect (AUC 1) -> constant (AUC 0.5)
     bayes2 = next(r for r in rows if r[1] == "bayes" and r[2] == "2")
     assert bayes2[3] == "+0.000"
+
+
+def test_report_states_chance_plainly(synthetic_results, tmp_path):
+    out, metrics = synthetic_results
+    md = R.write_report(out)["markdown"].read_text()
+    sec = md.split("## Where an engine is at or below chance", 1)[1].split("\n## ", 1)[0]
+    # the constant Bayes (AUC 0.5) in both sets, the inverted evidential of one set
+    for t in TIER_KEYS:
+        assert f"tier {t}, bayes (paper features): mean within-frame AUC 0.500" in sec
+        assert f"tier {t}, evidential (landsafe features): mean within-frame AUC 0.000" in sec
+        assert f"tier {t}, fuzzy (" not in sec  # perfect: not flagged
+    assert "below chance" in sec
+    claims = {c["id"]: c for c in check_claims(metrics)}
+    assert claims["above_chance"]["verdict"] == "partly supported"
+    # only the perfect engine: nothing is flagged, and the report says so
+    good = {"engines": metrics["engines"], "headline": {"paper": {"pose": {
+        t: {"fuzzy": metrics["headline"]["paper"]["pose"][t]["fuzzy"]} for t in TIER_KEYS}}}}
+    text = R.format_table(good)
+    assert "none: every headline AUC interval lies above 0.5" in text
+    assert {c["id"]: c for c in check_claims(good)}["above_chance"]["verdict"] == "supported"
