@@ -287,7 +287,8 @@ def _cells(f: FrameResult, score: str, label_set: str):
 
 def _headline_entry(frames, score, tier, label_set, operating_points, bootstrap) -> dict:
     terrains = [f.terrain for f in frames]
-    pairs, apairs, cpairs = [], [], {c: [] for c in CAUSES}
+    pairs, apairs = [], []
+    cpairs, capairs = {c: [] for c in CAUSES}, {c: [] for c in CAUSES}
     n_obs = n_ass = 0
     for f in frames:
         s, t, keep = _cells(f, score, label_set)
@@ -299,6 +300,8 @@ def _headline_entry(frames, score, tier, label_set, operating_points, bootstrap)
         for c in CAUSES:  # cells failing that cause against safe cells
             ck = keep & (t["causes"][c] | t["safe"])
             cpairs[c].append((s[ck], t["safe"][ck]))
+            ck &= t["assessable_causes"][c]
+            capairs[c].append((s[ck], t["safe"][ck]))
     d = _frame_auc_summary(pairs, terrains, bootstrap=bootstrap)
     lo = d.get("auc_ci95", [math.nan])[0]
     d["at_or_below_chance"] = bool(math.isfinite(d["auc"])
@@ -309,6 +312,8 @@ def _headline_entry(frames, score, tier, label_set, operating_points, bootstrap)
     for c in CAUSES:
         cd = _frame_auc_summary(cpairs[c], terrains, bootstrap=None)
         cd["n_cells"] = int(sum(int((~y).sum()) for _, y in cpairs[c]))
+        ca = _frame_auc_summary(capairs[c], terrains, bootstrap=None)
+        cd["auc_assessable"], cd["auc_assessable_pooled"] = ca["auc"], ca["auc_pooled"]
         d["by_cause"][c] = cd
     bins: dict = {}
     for f, p in zip(frames, pairs, strict=True):
@@ -393,7 +398,8 @@ def headline(frames: list[FrameResult], *, label_set: str = "pose",
         ``at_or_below_chance`` (the mean or the interval's low end <= 0.5),
         ``assessable`` (the same on assessable cells, plus ``coverage``: share of
         observed cells that are assessable), ``by_cause`` (cells failing a cause
-        vs safe cells), ``by_altitude`` (frame-altitude bins), ``operating_point``
+        vs safe cells; ``auc_assessable`` on the cells assessable for that cause),
+        ``by_altitude`` (frame-altitude bins), ``operating_point``
         (threshold, its ``source``, false-safe rate and safe area kept, cells
         pooled), ``site`` (success on frames with >= 20 % unsafe area) and, where
         cells are larger than a footprint, ``area`` (Spearman of the score with the

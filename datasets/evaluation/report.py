@@ -78,7 +78,8 @@ def _score_order(names) -> list[str]:
     return [e for e in SCORES if e in names] + [e for e in names if e not in SCORES]
 
 
-HEADLINE_HEADER = ["tier", "score", "features", "AUC [95% CI]", "pooled", "assessable (cov)",
+HEADLINE_HEADER = ["tier", "score", "features", "AUC [95% CI]", "≤ chance", "pooled",
+                   "assessable (cov)",
                    "false-safe @op", "safe kept @op", "site ≥20%", "Spearman"]
 
 HEADLINE_NOTE = ("AUC = mean of within-frame ROC-AUCs (unsafe cells positive; frames with one "
@@ -108,12 +109,11 @@ def headline_table(metrics: dict, *, label_set: str = "pose"):
                 auc = _num(d.get("auc"))
                 if auc != "—":
                     auc += f" [{_num(ci[0])}, {_num(ci[1])}]"
-                if d.get("at_or_below_chance"):
-                    auc += " ≤ chance"
                 a = d.get("assessable") or {}
                 op = d.get("operating_point") or {}
                 mark = "†" if op.get("source") == "fallback" else ""
-                rows.append([t, e, fs, auc, _num(d.get("auc_pooled")),
+                rows.append([t, e, fs, auc, "yes" if d.get("at_or_below_chance") else "",
+                             _num(d.get("auc_pooled")),
                              f"{_num(a.get('auc'))} ({_num(a.get('coverage'), '.0%')})",
                              _num(op.get("false_safe_rate")) + mark,
                              _num(op.get("safe_kept")) + mark,

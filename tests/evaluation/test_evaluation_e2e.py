@@ -77,8 +77,35 @@ def test_metrics_every_engine_tier_metric_finite(run):
     assert {c["id"] for c in m["claims"]} >= {"fuzzy_moderate", "bayes_contrast",
                                               "min_conservative", "evidential_failure_unknown"}
     # per-frame grids: one npz per test frame
-    assert len(list((run["results"] / "frames").glob("*.npz"))) == 3
+    sets = m["evaluation"]["feature_sets"]
+    assert len(list((run["results"] / "frames").glob("*/*.npz"))) == 3 * len(sets)
     assert m["dataset"]["frames_per_tier"] == {"1": 1, "2": 1, "3": 1}
+
+
+def test_headline_every_feature_set_tier_and_score(run):
+    m = json.loads((run["results"] / "metrics.json").read_text())
+    ev = m["evaluation"]
+    assert ev["default_feature_set"] == ev["feature_sets"][0]
+    assert "pose" in ev["label_sets"]
+    for fs in ev["feature_sets"]:
+        for ls in ev["label_sets"]:
+            for t in ("1", "2", "3"):
+                by_score = m["headline"][fs][ls][t]
+                assert set(SCORES) <= set(by_score)
+                for e, d in by_score.items():
+                    # one test terrain: the bootstrap interval is the point itself
+                    assert d["n_terrains"] == 1 and d["n_frames"] == 1, (fs, t, e)
+                    assert d["auc_ci95"] == [pytest.approx(d["auc"])] * 2
+                    assert 0.0 <= d["auc"] <= 1.0
+                    op = d["operating_point"]
+                    assert op["source"] in ("val", "fallback")
+                    assert 0.0 <= op["false_safe_rate"] <= 1.0
+                    assert op["n_safe"] + op["n_unsafe"] == m["engines_by_feature_set"][fs][
+                        e][t]["n_cells"]
+                    assert 0.0 <= d["assessable"]["coverage"] <= 1.0
+                    assert set(d["by_cause"]) == {"slope", "roughness", "rock", "crater"}
+                    assert list(d["by_altitude"])
+            assert m["labels"][ls]["3"]["binary"]
 
 
 def test_evidential_failed_sensor_measured(run):
@@ -103,7 +130,12 @@ def test_report_opens_and_embeds_figures(run, capsys):
     for src in srcs:
         assert base64.b64decode(src.split(",", 1)[1])[:4] == b"\x89PNG"
     md = (run["results"] / "report.md").read_text().splitlines()
-    assert sum(ln.startswith("| learned |") for ln in md) == 3  # one metrics row per tier
+    # one pooled-metrics row per tier, and the headline table beside it
+    assert sum(ln.startswith(("| learned | 1 |", "| learned | 2 |", "| learned | 3 |"))
+               for ln in md) == 3
+    assert sum(ln.startswith("| 3 | learned |") for ln in md) == len(
+        m["evaluation"]["feature_sets"])
+    assert "## Where an engine is at or below chance" in md
 
 
 def test_assess_one_sample(run, capsys):
