@@ -4,9 +4,12 @@
   per-tier naive-Bayes models, the learned decision fusion and isotonic
   calibrators on the validation split, one JSON model file.
 * ``landsafe evaluate DATASET --model MODEL.json --out RESULTS/``: the onboard
-  pipeline on every test frame; metrics.json, per-frame grids, figures.
-* ``landsafe report RESULTS/ [--print-table]``: report.html (self-contained)
-  and report.md; ``--print-table`` prints the metrics table and the paths.
+  pipeline of every feature set of the model on every test frame; metrics.json
+  (headline per feature set, label set, tier and score), per-frame grids, figures.
+* ``landsafe report RESULTS/ [--print-table] [--labels pose|terrain]``: report.html
+  (self-contained) and report.md; ``--print-table`` prints the headline table
+  (tier x score x feature set), where an engine is at or below chance, the claims
+  and the paths.
 * ``landsafe assess SAMPLE_DIR --model MODEL.json``: one frame through the
   onboard pipeline; per-engine map summaries and the safest cells.
 """
@@ -36,7 +39,8 @@ def _cmd_train(args) -> int:
 
 def _cmd_evaluate(args) -> int:
     res = evaluate(args.dataset, args.model, args.out, faults=not args.no_faults,
-                   figures=not args.no_figures, split=args.split, progress=not args.quiet)
+                   figures=not args.no_figures, split=args.split, progress=not args.quiet,
+                   seed=args.seed, n_boot=args.bootstrap)
     for line in res["lines"]:
         print(line)
     print(f"wrote {Path(args.out) / 'metrics.json'}")
@@ -47,7 +51,7 @@ def _cmd_report(args) -> int:
     metrics = load_metrics(args.results)
     res = write_report(args.results, metrics=metrics)
     if args.print_table:
-        print(format_table(metrics))
+        print(format_table(metrics, label_set=args.labels))
         print()
         for c in res["claims"]:
             print(f"[{c['verdict']}] {c['claim']}")
@@ -88,6 +92,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="test", choices=("train", "val", "test"),
                    help="split to evaluate (default test)")
     p.add_argument("--no-faults", action="store_true", help="skip the sensor-fault runs")
+    p.add_argument("--bootstrap", type=positive_int, default=2000,
+                   help="resamples of the bootstrap over test terrains (default 2000)")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of the bootstrap and the sensor degradation noise")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evaluate)
@@ -97,7 +105,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "RESULTS/report.md from RESULTS/metrics.json.")
     p.add_argument("results", help="results folder of landsafe evaluate")
     p.add_argument("--print-table", action="store_true",
-                   help="also print the metrics table and the claims")
+                   help="also print the headline table (tier x score x feature set: AUC "
+                   "[95%% CI], pooled, assessable AUC, false-safe and safe kept at the "
+                   "operating point), the chance findings and the claims")
+    p.add_argument("--labels", default="pose", choices=("pose", "terrain"),
+                   help="label set of the printed table: pose-consistent (default) or "
+                   "terrain-fixed")
     p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("assess", help="run the onboard pipeline on one sample",

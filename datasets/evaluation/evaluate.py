@@ -108,7 +108,7 @@ def model_feature_sets(model: dict) -> dict:
 
 def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Path, *,
              faults: bool = True, figures: bool = True, split: str = "test",
-             progress: bool = True, seed: int = 0) -> dict:
+             progress: bool = True, seed: int = 0, n_boot: int = BOOTSTRAP["n"]) -> dict:
     """Run the onboard pipeline on every frame of ``split`` and score it.
 
     Parameters
@@ -122,7 +122,9 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
         Also run the split with each sensor failed and degraded.
     figures : bool
     seed : int
-        Seed of the degradation noise.
+        Seed of the degradation noise and of the bootstrap over test terrains.
+    n_boot : int
+        Bootstrap resamples of the headline AUC interval.
 
     Returns
     -------
@@ -190,16 +192,18 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
                       for name, fr in by_set.items()}
     engines_metrics = engines_by_set[default_set]
     label_sets = [k for k in LABEL_SETS if any(k in f.targets for f in nominal)]
+    boot = {**BOOTSTRAP, "n": int(n_boot), "seed": int(seed)}
     metrics: dict = {
         "schema": "landsafe.metrics", "schema_version": 2,
         "evaluation": {
             "feature_sets": list(sets), "default_feature_set": default_set,
             "label_sets": label_sets, "headline_label_set": "pose",
-            "bootstrap": dict(BOOTSTRAP), "area_unsafe_threshold": AREA_UNSAFE_THRESHOLD,
+            "bootstrap": boot, "area_unsafe_threshold": AREA_UNSAFE_THRESHOLD,
             "site_min_unsafe_area": SITE_MIN_UNSAFE_AREA,
             "altitude_bins_m": [e for e in ALTITUDE_BINS_M if math.isfinite(e)]},
         "headline": {name: {ls: headline(fr, label_set=ls,
-                                         operating_points=sets[name]["operating_points"])
+                                         operating_points=sets[name]["operating_points"],
+                                         bootstrap=boot)
                             for ls in label_sets}
                      for name, fr in by_set.items()},
         "labels": {ls: label_balance(nominal, label_set=ls) for ls in label_sets},
