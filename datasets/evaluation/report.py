@@ -370,7 +370,10 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
         md.append(f"- **{c['claim']}** [{c['verdict']}] {c['evidence']}")
     parts.append("</ul>")
     md.append("")
-    notes = ("Unsafe cells are the positive class for AUC and AP. false-safe = share of unsafe "
+    notes = ("Cells of all test frames of a tier pooled, scored against the pose-consistent "
+             "targets (the binary label where a cell is no larger than a footprint, else "
+             "unsafe when more than the stated share of its area is unsafe). "
+             "Unsafe cells are the positive class for AUC and AP. false-safe = share of unsafe "
              "cells scored ≥ 0.5. safe@99% = share of safe cells still declared safe at 99 % "
              "hazard recall. Brier and ECE treat the score as P(safe): fuzzy and evidential "
              "scores are not probabilities (uncalibrated); 'cal' = after isotonic calibration "

@@ -215,3 +215,52 @@ def test_chance_flag_from_the_interval(rng):
     assert h["inverted"]["at_or_below_chance"] and h["inverted"]["auc"] == 0.0
     # a constant score is exactly at chance in every frame: AUC 0.5, interval [0.5, 0.5]
     assert h["constant"]["auc_ci95"] == [0.5, 0.5] and h["constant"]["at_or_below_chance"]
+
+
+def test_model_feature_sets_default_first_with_their_thresholds(monkeypatch):
+    from landsafe.datasets.evaluation import evaluate as E
+
+    made = []
+
+    def fake_from_model(model, feature_set=None):
+        made.append(feature_set)
+        return f"pipeline:{feature_set}"
+
+    monkeypatch.setattr(E.OnboardPipeline, "from_model", staticmethod(fake_from_model))
+    cal = {"fuzzy": {"3": {"x": [0.0, 1.0], "y": [0.2, 0.9], "n_fit": 5}}}
+    ops = {"3": {"fuzzy": {"threshold": 0.8}}}
+    model = {"calibrators": cal, "feature_sets": {
+        "paper": {"operating_points": {}},
+        "landsafe": {"operating_points": ops, "calibrators": {}}}}
+    sets = E.model_feature_sets(model)
+    assert list(sets) == ["landsafe", "paper"]  # the default set first
+    assert sets["landsafe"]["pipeline"] == "pipeline:landsafe"
+    assert sets["landsafe"]["operating_points"] == ops
+    assert sets["paper"]["calibrators"]["fuzzy"]["3"].y_.tolist() == [0.2, 0.9]  # fallback
+    made.clear()
+    one = E.model_feature_sets({"calibrators": cal})  # a model of one pipeline
+    assert list(one) == ["default"] and made == [None]
+    assert one["default"]["operating_points"] == {}
+
+
+class _Sample:
+    """A sample with pose-consistent labels only (a dataset written before issue 11)."""
+
+    def __init__(self, labels):
+        self.labels = labels
+        self.grid = type("G", (), {"cell": 2.0})()
+        self.lander = type("L", (), {"footprint_diameter_m": 4.0})()
+
+    @property
+    def labels_terrain(self):
+        raise KeyError("no layer 'labels_terrain'")
+
+
+def test_sample_targets_skip_a_missing_label_set_with_a_note():
+    from landsafe.datasets.evaluation.results import sample_targets
+
+    safe = np.array([[True, False]])
+    notes = []
+    t = sample_targets(_Sample(_Labels(safe=safe)), notes)
+    assert list(t) == ["pose"] and t["pose"]["safe"].tolist() == [[True, False]]
+    assert notes and "labels_terrain" in notes[0]
