@@ -56,6 +56,7 @@ from landsafe.datasets.evaluation.figure_set import (
     representatives,
     terrain_of,
 )
+from landsafe.datasets.evaluation.figures import figure_headline
 from landsafe.datasets.evaluation.metrics import footprint_margin_cells
 from landsafe.datasets.evaluation.results import (
     LABEL_SETS,
@@ -235,6 +236,13 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
         with progress_bar(progress) as bar:
             metrics["figures"], metrics["figure_captions"] = make_figures(
                 out_dir, nominal, reps, by_id, features_of, terrains, catalogues, bar, notes)
+        figs_dir = out_dir / "figures"
+        metrics["figures"]["headline_auc"] = str(figure_headline(
+            figs_dir / "headline_auc.png", headline=metrics["headline"]).relative_to(out_dir))
+        metrics["figure_captions"]["headline_auc"] = (
+            "Headline AUC per tier: mean of within-frame ROC-AUCs (unsafe positive), pose-"
+            "consistent labels, one marker per feature set, bars = 95 % bootstrap interval "
+            "over test terrains; dotted line = chance.")
     if notes:
         metrics["warnings"] = list(dict.fromkeys(notes))
     metrics["claims"] = check_claims(json_safe(metrics))

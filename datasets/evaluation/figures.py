@@ -30,6 +30,7 @@ from landsafe.datasets.evaluation.metrics import (
     roc_curve,
     undefined_reason,
 )
+from landsafe.fusion.names import ENGINES, FUSIONS, SCORES
 from landsafe.terrain.fileio import atomic_path
 
 __all__ = [
@@ -42,6 +43,7 @@ __all__ = [
     "drape",
     "figure_features",
     "figure_engine_maps",
+    "figure_headline",
     "figure_decision_fusion",
     "figure_roc",
     "figure_reliability",
@@ -55,6 +57,7 @@ UNOBSERVED_RGB = (0.55, 0.55, 0.6)
 ENGINE_COLOURS = {
     "fuzzy": "#1f77b4", "bayes": "#d62728", "evidential": "#2ca02c",
     "min": "#9467bd", "max": "#8c564b", "avg": "#e377c2", "learned": "#17becf",
+    "veto": "#ff7f0e", "ceiling": "#7f7f7f",
 }
 ENGINE_TITLES = {
     "fuzzy": "fuzzy (Eq. 9)", "bayes": "naive Bayes (Eq. 13)", "evidential": "Dempster-Shafer",
@@ -401,7 +404,8 @@ def figure_decision_fusion(path, *, scores: Mapping[str, np.ndarray], safe, obse
     return _save(fig, path)
 
 
-_ROWS = (("fuzzy", "bayes", "evidential"), ("min", "max", "avg", "learned"))
+#: Panel rows: the engines (with any further engine, e.g. the ceiling), then the fusions.
+_ROWS = (ENGINES + tuple(e for e in SCORES if e not in ENGINES + FUSIONS), FUSIONS)
 
 
 def _by_tier_axes(n_tiers: int, *, title: str):
@@ -502,4 +506,52 @@ def figure_histograms(path, *, cells: Mapping[str, Mapping[str, tuple]]) -> Path
     for ax in axes[-1]:
         ax.set_xlabel("safety score")
     fig.suptitle("Score distributions (cells by ground truth)", fontsize=10)
+    return _save(fig, path)
+
+
+def figure_headline(path, *, headline: Mapping[str, Mapping[str, Mapping[str, Mapping]]],
+                    label_set: str = "pose") -> Path:
+    """Headline AUC (mean of within-frame AUCs) with its 95 % interval, one panel per tier.
+
+    Parameters
+    ----------
+    headline : ``metrics["headline"]``, {feature set: {label set: {tier: {score: entry}}}}
+        One marker per feature set on each score's row; the dotted line is chance (0.5).
+    """
+    plt = _plt()
+    sets = list(headline)
+    tiers = sorted({t for fs in sets for t in (headline[fs].get(label_set) or {})})
+    fig, axes = plt.subplots(1, max(len(tiers), 1), figsize=(3.6 * max(len(tiers), 1), 4.2),
+                             squeeze=False, sharey=True)
+    markers = "os^Dv"
+    names = list(dict.fromkeys(e for fs in sets for t in tiers
+                               for e in (headline[fs].get(label_set) or {}).get(t, {})))
+    names = [e for e in SCORES if e in names] + [e for e in names if e not in SCORES]
+    for ax, t in zip(axes[0], tiers, strict=False):
+        for k, fs in enumerate(sets):
+            by_score = (headline[fs].get(label_set) or {}).get(t, {})
+            for r, e in enumerate(names):
+                d = by_score.get(e) or {}
+                auc = d.get("auc")
+                if not isinstance(auc, (int, float)) or not math.isfinite(auc):
+                    continue
+                lo, hi = (d.get("auc_ci95") or [auc, auc])
+                lo = auc if lo is None else lo
+                hi = auc if hi is None else hi
+                y = r + (k - (len(sets) - 1) / 2) * 0.25
+                ax.errorbar(auc, y, xerr=[[auc - lo], [hi - auc]], fmt=markers[k % 5],
+                            color=ENGINE_COLOURS.get(e, "k"), ms=4, lw=1, capsize=2)
+        ax.axvline(0.5, color="k", ls=":", lw=0.8)
+        ax.set_xlim(-0.03, 1.03)
+        ax.set_xticks([0, 0.25, 0.5, 0.75, 1])
+        ax.set_title(f"tier {t}", fontsize=9)
+        ax.set_xlabel("mean within-frame AUC")
+    axes[0, 0].set_yticks(range(len(names)), names, fontsize=8)
+    axes[0, 0].invert_yaxis()
+    handles = [plt.Line2D([], [], marker=markers[k % 5], color="k", ls="", label=fs)
+               for k, fs in enumerate(sets)]
+    fig.legend(handles=handles, loc="lower center", ncol=len(sets), frameon=False, fontsize=8,
+               title="feature set (markers); bars = 95 % interval over test terrains",
+               title_fontsize=7)
+    fig.subplots_adjust(bottom=0.28, wspace=0.08)
     return _save(fig, path)

@@ -125,7 +125,7 @@ def test_report_opens_and_embeds_figures(run, capsys):
     m = json.loads((run["results"] / "metrics.json").read_text())
     assert set(m["figures"]) == {"figure1_features", "figure3_fuzzy", "figure4_bayes",
                                  "figure5_evidential", "figure6_decision_fusion", "roc",
-                                 "reliability", "histograms"}
+                                 "reliability", "histograms", "headline_auc"}
     assert len(srcs) == len(m["figures"])
     for src in srcs:
         assert base64.b64decode(src.split(",", 1)[1])[:4] == b"\x89PNG"

@@ -189,10 +189,10 @@ def synthetic_results(tmp_path_factory):
     other = [FrameResult(fr.sample, fr.tier, {**fr.scores, "evidential": 1 - fr.scores["fuzzy"]},
                          fr.safe, fr.observed, 1, terrain=fr.terrain, altitude_m=fr.altitude_m,
                          targets=fr.targets) for fr in frames]
+    hl = {"landsafe": {"pose": headline(other)}, "paper": {"pose": headline(frames)}}
+    figs["headline_auc"] = Fg.figure_headline(out / "figures" / "headline.png", headline=hl)
     metrics = {"engines": agg, "figures": {k: str(p.relative_to(out)) for k, p in figs.items()},
-               "dataset": {"name": "synthetic"},
-               "headline": {"landsafe": {"pose": headline(other)},
-                            "paper": {"pose": headline(frames)}}}
+               "dataset": {"name": "synthetic"}, "headline": hl}
     write_metrics(out, metrics)
     return out, metrics
 
