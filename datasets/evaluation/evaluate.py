@@ -77,7 +77,7 @@ from landsafe.datasets.evaluation.truth_scores import (
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import open_dataset
 from landsafe.fusion.model import load_model
-from landsafe.fusion.names import TIERS
+from landsafe.fusion.names import SCORES, TIERS
 from landsafe.fusion.pipeline import OnboardPipeline
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import json_safe
@@ -189,7 +189,8 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
         if faults:
             fault_frames, fault_noise = run_faults(pipeline, samples, nominal, rng,
                                                    progress=bar, label=split)
-    engines_by_set = {name: aggregate(fr, calibrators=sets[name]["calibrators"])
+    engines_by_set = {name: aggregate(fr, calibrators=sets[name]["calibrators"],
+                                      engines=_scores_of(fr))
                       for name, fr in by_set.items()}
     engines_metrics = engines_by_set[default_set]
     label_sets = [k for k in LABEL_SETS if any(k in f.targets for f in nominal)]
@@ -248,6 +249,12 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
     metrics["claims"] = check_claims(json_safe(metrics))
     write_metrics(out_dir, metrics)
     return {"metrics": metrics, "lines": _summary_lines(metrics)}
+
+
+def _scores_of(frames) -> list[str]:
+    """The score names the frames carry: those of ``SCORES`` in order, then any others."""
+    have = list(dict.fromkeys(k for f in frames for k in f.scores))
+    return [e for e in SCORES if e in have] + [e for e in have if e not in SCORES]
 
 
 def _margin(lander, grid) -> int:
