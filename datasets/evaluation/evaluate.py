@@ -57,7 +57,7 @@ from landsafe.datasets.evaluation.figure_set import (
     terrain_of,
 )
 from landsafe.datasets.evaluation.figures import figure_headline
-from landsafe.datasets.evaluation.metrics import footprint_margin_cells
+from landsafe.datasets.evaluation.metrics import IsotonicCalibrator, footprint_margin_cells
 from landsafe.datasets.evaluation.results import (
     LABEL_SETS,
     frame_result,
@@ -67,7 +67,6 @@ from landsafe.datasets.evaluation.results import (
     write_metrics,
 )
 from landsafe.datasets.evaluation.targets import AREA_UNSAFE_THRESHOLD
-from landsafe.datasets.evaluation.train import load_calibrators
 from landsafe.datasets.evaluation.truth_scores import (
     merge_detector_scores,
     registration_error,
@@ -98,13 +97,19 @@ def model_feature_sets(model: dict) -> dict:
         first = model.get("default_feature_set", DEFAULT_FEATURE_SET)
         return {name: {"pipeline": OnboardPipeline.from_model(model, feature_set=name),
                        "operating_points": (sets[name] or {}).get("operating_points") or {},
-                       "calibrators": load_calibrators(sets[name] or {})
-                       or load_calibrators(model)}
+                       "calibrators": _calibrators(sets[name] or {})
+                       or _calibrators(model)}
                 for name in sorted(sets, key=lambda n: (n != first, n))}
     return {str(model.get("feature_set", "default")): {
         "pipeline": OnboardPipeline.from_model(model),
         "operating_points": model.get("operating_points") or {},
-        "calibrators": load_calibrators(model)}}
+        "calibrators": _calibrators(model)}}
+
+
+def _calibrators(part: dict) -> dict:
+    """``{engine: {tier: IsotonicCalibrator}}`` of one model part's ``calibrators``."""
+    return {e: {str(t): IsotonicCalibrator.from_dict(d) for t, d in by_tier.items()}
+            for e, by_tier in (part.get("calibrators") or {}).items()}
 
 
 def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Path, *,
