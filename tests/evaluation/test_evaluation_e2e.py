@@ -134,7 +134,7 @@ def test_report_opens_and_embeds_figures(run, capsys):
     assert sum(ln.startswith(("| learned | 1 |", "| learned | 2 |", "| learned | 3 |"))
                for ln in md) == 3
     assert sum(ln.startswith("| 3 | learned |") for ln in md) == len(
-        m["evaluation"]["feature_sets"])
+        m["evaluation"]["feature_sets"]) * len(m["evaluation"]["label_sets"])
     assert "## Where an engine is at or below chance" in md
 
 
