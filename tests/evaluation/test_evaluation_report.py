@@ -26,6 +26,9 @@ from landsafe.datasets.evaluation.results import (
 from landsafe.fusion.names import SCORES, TIER_KEYS
 from landsafe.terrain.fileio import json_safe
 
+#: The scores the synthetic frames carry (the onboard chain may add more, e.g. veto).
+SYN = ("fuzzy", "bayes", "evidential", "min", "max", "avg", "learned")
+
 
 def _frames(rng, n=3, shape=(16, 16)):
     frames = []
@@ -181,7 +184,7 @@ def synthetic_results(tmp_path_factory):
     }
     cells = {str(t): {e: M.observed_cells(np.stack([fr.scores[e] for fr in frames if fr.tier == t]),
                                           np.stack([fr.safe for fr in frames if fr.tier == t]))[:2]
-                      for e in SCORES} for t in (1, 2, 3)}
+                      for e in SYN} for t in (1, 2, 3)}
     figs["roc"] = Fg.figure_roc(out / "figures" / "roc.png", cells=cells)
     figs["reliability"] = Fg.figure_reliability(out / "figures" / "rel.png", cells=cells)
     figs["histograms"] = Fg.figure_histograms(out / "figures" / "hist.png", cells=cells)
@@ -220,8 +223,8 @@ def test_print_table_and_claims(synthetic_results):
     assert head[1].split()[:4] == ["tier", "score", "features", "AUC"]
     # tier x score x feature set: both feature sets side by side for every score
     rows = [ln.split() for ln in head[3:] if ln[:1] in "123" and ln.strip()]
-    assert len(rows) == 3 * len(SCORES) * 2
-    assert {(r[1], r[2]) for r in rows if r[0] == "2"} == {(e, fs) for e in SCORES
+    assert len(rows) == 3 * len(SYN) * 2
+    assert {(r[1], r[2]) for r in rows if r[0] == "2"} == {(e, fs) for e in SYN
                                                             for fs in ("landsafe", "paper")}
     perfect = next(r for r in rows if r[:3] == ["3", "fuzzy", "paper"])
     assert perfect[3:6] == ["1.000", "[1.000,", "1.000]"]
