@@ -12,10 +12,14 @@ Truth files, one per sensor (``truth_<sensor>.exr``): ``points.X/Y/Z``
 (true hit point, terrain frame, m), ``true_range``, the hazard masks
 ``hazard.rock`` / ``hazard.crater`` and the sensor's other truth images
 (``radiance``, ``dropout``), plus ``valid`` (1 where every float channel is
-finite; NaN = no hit). Labels (``labels.exr``, the ``(ny, nx)`` safety grid):
-``labels.safe``, ``labels.slope``, ``labels.rock``, ``labels.crater``,
-``labels.roughness`` (bool) and the ground truth's float layers
-(``labels.unsafe_fraction``, ``labels.slope_deg``...).
+finite; NaN = no hit). Labels (the ``(ny, nx)`` safety grid, see
+:mod:`landsafe.terrain.truth`), two sets: ``labels.exr`` (pose-consistent:
+each onboard cell judged where the sensors observed it) and
+``labels_terrain.exr`` (terrain-fixed), channels ``<stem>.<key>``: the bool
+masks of :data:`LABEL_KEYS` (``safe``, ``slope``, ``rock``, ``crater``,
+``roughness``, ``assessable``, ``assessable_<cause>``) and the float layers
+(``unsafe_fraction``, ``safe_fraction``, ``<cause>_fraction``,
+``fraction_se``, ``slope_deg``, ``roughness_m``, ``rock_height_m``).
 
 Every file's channels, their original dtypes and shapes and, for truth
 channels, the key they came from are recorded in ``meta.json`` under
@@ -31,6 +35,7 @@ import numpy as np
 __all__ = [
     "SENSOR_LAYERS",
     "LABEL_KEYS",
+    "LABEL_STEMS",
     "observation_layers",
     "truth_layers",
     "label_layers",
@@ -51,7 +56,10 @@ SENSOR_LAYERS = (
     ("radar_waveform", "radar_waveform", "radar.waveform", False),
 )
 #: Cell-level label masks (ground_truth attributes), stored as bool.
-LABEL_KEYS = ("safe", "slope", "rock", "crater", "roughness")
+LABEL_KEYS = ("safe", "slope", "rock", "crater", "roughness", "assessable",
+              "assessable_slope", "assessable_roughness", "assessable_rock", "assessable_crater")
+#: The label files: pose-consistent (the default) and terrain-fixed.
+LABEL_STEMS = ("labels", "labels_terrain")
 _SENSORS = ("camera", "lidar", "radar")
 _XYZ = ("X", "Y", "Z")
 
@@ -153,13 +161,16 @@ def truth_layers(truth) -> tuple[dict, dict, dict]:
     return layers, sources, strip(truth)
 
 
-def label_layers(labels) -> dict[str, dict[str, np.ndarray]]:
-    """``labels.exr`` channels from a ground-truth object or mapping of ``(ny, nx)`` arrays.
+def label_layers(labels, stem: str = "labels") -> dict[str, dict[str, np.ndarray]]:
+    """``<stem>.exr`` channels from a ground-truth object or mapping of ``(ny, nx)`` arrays.
 
+    ``stem`` is ``labels`` (pose-consistent) or ``labels_terrain`` (terrain-fixed).
     The masks of :data:`LABEL_KEYS` are stored as bool; further arrays of a
     ``GroundTruth`` (``arrays()``: ``unsafe_fraction``, ``slope_deg``, ...) as
     they are.
     """
+    if stem not in LABEL_STEMS:
+        raise ValueError(f"stem = {stem!r}: expected one of {', '.join(LABEL_STEMS)}")
     if isinstance(labels, dict):
         arrays = dict(labels)
     elif hasattr(labels, "arrays"):
@@ -169,8 +180,8 @@ def label_layers(labels) -> dict[str, dict[str, np.ndarray]]:
     chans = {}
     for k, v in arrays.items():
         v = np.asarray(v)
-        chans[f"labels.{k}"] = v.astype(bool) if k in LABEL_KEYS else v
-    return {"labels": chans}
+        chans[f"{stem}.{k}"] = v.astype(bool) if k in LABEL_KEYS else v
+    return {stem: chans}
 
 
 def layer_schema(layers: dict[str, dict[str, np.ndarray]],

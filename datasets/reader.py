@@ -10,7 +10,8 @@ A :class:`Sample` loads its files lazily and caches them. The onboard view
 (``sample.observation``, an :class:`OnboardObservation`) carries the sensor
 arrays and the onboard metadata of the observation ``render_frame`` returns,
 and nothing else: it has no ``truth`` and no way back to the sample. Ground
-truth is in ``sample.truth``, ``sample.labels`` and ``sample.meta["truth"]``.
+truth is in ``sample.truth``, ``sample.labels`` (pose-consistent),
+``sample.labels_terrain`` (terrain-fixed) and ``sample.meta["truth"]``.
 
 PyTorch: a :class:`Dataset` is map-style (``len`` and integer indexing);
 ``ds.torch_view()`` returns one whose items are plain dicts of numpy arrays
@@ -53,9 +54,11 @@ class CellLabels:
     """Cell-level ground truth of a sample's safety grid, ``(ny, nx)`` arrays.
 
     ``safe``, ``slope``, ``rock``, ``crater``, ``roughness`` are bool masks (a
-    hazard mask is True where that test fails); further arrays the ground
-    truth provided (``unsafe_fraction``, ``slope_deg``, ``roughness_m``,
-    ``rock_height_m``) are attributes too.
+    hazard mask is True where that test fails at some landing position),
+    ``assessable`` and ``assessable_<cause>`` bool; further arrays the ground
+    truth provided (``unsafe_fraction``, ``safe_fraction``, ``<cause>_fraction``,
+    ``fraction_se``, ``slope_deg``, ``roughness_m``, ``rock_height_m``) are
+    attributes too (:mod:`landsafe.terrain.truth`).
     """
 
     def __init__(self, arrays: dict[str, np.ndarray]):
@@ -143,7 +146,14 @@ class Sample:
 
     @cached_property
     def labels(self) -> CellLabels:
+        """Pose-consistent cell labels: each onboard cell judged where the sensors saw it."""
         chans = self.layer("labels")
+        return CellLabels({c.split(".", 1)[1]: a for c, a in chans.items()})
+
+    @cached_property
+    def labels_terrain(self) -> CellLabels:
+        """Terrain-fixed cell labels (the cell at its nominal terrain coordinates)."""
+        chans = self.layer("labels_terrain")
         return CellLabels({c.split(".", 1)[1]: a for c, a in chans.items()})
 
     @cached_property

@@ -30,11 +30,13 @@ from landsafe.render.descent import Descent
 from landsafe.render.render import render_frame
 from landsafe.terrain import Terrain, TerrainSpec, ground_truth
 from landsafe.terrain.config import to_mapping
+from landsafe.terrain.truth import pose_mapping, sensor_views
 
 __all__ = [
     "DEFAULT_RENDERER",
     "MitsubaRenderer",
     "assemble_sample",
+    "frame_labels",
     "label_summary",
 ]
 
@@ -46,7 +48,11 @@ DEFAULT_RENDERER = "landsafe.datasets.renderer:MitsubaRenderer"
 # -- observation -> sample --------------------------------------------------------
 
 def label_summary(labels) -> dict:
-    """Cell counts and fractions of a label set (manifest / card)."""
+    """Cell counts and fractions of a label set (manifest / card).
+
+    ``<mask>_fraction``: share of cells where a bool mask is True (``safe_fraction``:
+    cells with no unsafe position); ``unsafe_area``: mean unsafe fraction of the cells.
+    """
     layers = label_layers(labels)["labels"]
     safe = layers.get("labels.safe")
     n = int(safe.size) if safe is not None else 0
@@ -54,12 +60,15 @@ def label_summary(labels) -> dict:
     for c, a in layers.items():
         if a.dtype == bool:
             out[f"{c.split('.', 1)[1]}_fraction"] = round(float(a.mean()), 6) if n else 0.0
+    area = layers.get("labels.unsafe_fraction")
+    if area is not None and n:
+        out["unsafe_area"] = round(float(np.mean(area)), 6)
     return out
 
 
 def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, grid: dict,
                     extra_meta: dict, truth_meta: dict | None = None,
-                    catalogue: dict | None = None) -> SampleData:
+                    catalogue: dict | None = None, labels_terrain=None) -> SampleData:
     """One sample in the on-disk schema.
 
     Parameters
@@ -72,7 +81,10 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
         mapping of truth arrays and values).
     labels : object or dict
         Cell-level ground truth (``safe``, ``slope``, ``rock``, ``crater``,
-        ``roughness``), ``(ny, nx)`` bool.
+        ``roughness`` bool, fractions...; :class:`~landsafe.terrain.GroundTruth`),
+        ``(ny, nx)``: the pose-consistent labels (``labels.exr``).
+    labels_terrain : object or dict, optional
+        The terrain-fixed labels of the same grid (``labels_terrain.exr``).
     grid : dict
         ``SafetyGrid.to_dict()`` of the labels.
     extra_meta : dict
@@ -86,6 +98,8 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
     t_layers, t_sources, t_meta = truth_layers(getattr(observation, "truth", {}) or {})
     layers.update(t_layers)
     layers.update(label_layers(labels))
+    if labels_terrain is not None:
+        layers.update(label_layers(labels_terrain, "labels_terrain"))
     onboard = dict(observation.meta)
     meta = {
         "sample": task.sample_id,
@@ -165,7 +179,8 @@ class MitsubaRenderer:
         sun = Sun(*draw_sun(self.recipe, task))
         obs = render_frame(terrain, frame, self.rig, sun, seed=task.stream("frame").sequence)
         grid = frame_grid(obs.meta, cells=self.recipe.grid.cells)
-        labels = ground_truth(terrain, grid, self.lander)
+        labels, labels_terrain = frame_labels(terrain, grid, self.lander, obs.meta,
+                                              frame.pose, frame.altitude)
         # The catalogue (10^5 rocks: megabytes of JSON) goes with the first sample of a
         # terrain this renderer makes; the writer keeps one copy per terrain.
         catalogue = None
@@ -180,8 +195,24 @@ class MitsubaRenderer:
             "descent_spec": descent.to_dict(),
         }
         extra["labels_params"] = getattr(labels, "params", {})
+        extra["labels_terrain_params"] = getattr(labels_terrain, "params", {})
         return assemble_sample(task, self.recipe, observation=obs, labels=labels,
-                               grid=grid.to_dict(), extra_meta=extra, catalogue=catalogue)
+                               labels_terrain=labels_terrain, grid=grid.to_dict(),
+                               extra_meta=extra, catalogue=catalogue)
+
+
+def frame_labels(terrain, grid, lander, meta: dict, true_pose, true_altitude_m: float):
+    """Pose-consistent and terrain-fixed labels of a frame's grid (``(labels, labels_terrain)``).
+
+    ``meta`` is the frame's onboard meta (nav pose, nav altitude, active sensors,
+    sensor meta); ``true_pose`` and ``true_altitude_m`` (m) are the truth. The
+    assessable masks use the active sensors' true views.
+    """
+    views = sensor_views(true_pose, true_altitude_m, meta.get("active", []), meta["sensors"])
+    surface = getattr(terrain, "ground_height", None) or terrain.height
+    observe = pose_mapping(meta["nav_pose"], true_pose, meta["altitude"], surface)
+    return (ground_truth(terrain, grid, lander, observe=observe, views=views),
+            ground_truth(terrain, grid, lander, views=views))
 
 
 def _plain_dict(obj) -> dict:

@@ -25,6 +25,7 @@ __all__ = [
     "NADIR",
     "focal_length_px",
     "nadir_pose",
+    "observed_ground_points",
     "pixel_directions",
     "project_points",
     "rays_world",
@@ -125,3 +126,31 @@ def sun_direction(elevation_rad: float, azimuth_rad: float) -> np.ndarray:
     """
     el, az = float(elevation_rad), float(azimuth_rad)
     return np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
+
+
+def observed_ground_points(nav_pose, true_pose, x, y, z_nav: float, surface, *,
+                           iterations: int = 6):
+    """Ground points the sensors actually observed at onboard map positions ``(x, y)``.
+
+    The point ``(x, y, z_nav)`` (m, terrain frame; ``z_nav`` = the nav ground
+    estimate, nav z minus nav altitude) is a direction in the sensor frame of
+    ``nav_pose``; that direction is cast from ``true_pose`` and intersected with
+    ``surface(x, y)`` (true heights, m) by fixed-point iteration on the height
+    (converges fast near nadir). Returns ``(x_obs, y_obs)`` shaped like ``x``.
+    """
+    nav = np.asarray(nav_pose, dtype=float)
+    true = np.asarray(true_pose, dtype=float)
+    x = np.asarray(x, dtype=float)
+    y = np.broadcast_to(np.asarray(y, dtype=float), x.shape)
+    p = np.stack([x, y, np.full(x.shape, float(z_nav))], axis=-1)
+    d = ((p - nav[:3, 3]) @ nav[:3, :3]) @ true[:3, :3].T  # world direction from the true pose
+    o = true[:3, 3]
+    if np.any(d[..., 2] >= 0):
+        raise ValueError("observed_ground_points: a ray does not point down")
+    z = np.full(x.shape, float(z_nav))
+    for _ in range(int(iterations)):
+        t = (z - o[2]) / d[..., 2]
+        gx, gy = o[0] + t * d[..., 0], o[1] + t * d[..., 1]
+        z = np.asarray(surface(gx, gy), dtype=float)
+    t = (z - o[2]) / d[..., 2]
+    return o[0] + t * d[..., 0], o[1] + t * d[..., 1]

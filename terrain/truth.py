@@ -1,18 +1,13 @@
-"""Ground-truth landing safety per cell of a terrain-fixed grid (never from sensors).
+"""Ground-truth landing safety per cell of a safety grid (never from sensors).
 
-Definition
-----------
+Footprint
+---------
 A lander (:class:`LanderSpec`) has a circular footprint of diameter ``D_f``
-(radius ``R_f``). Each cell of a :class:`SafetyGrid` is represented by
-``m x m`` candidate landing positions on a regular lattice inside it,
-``m = clip(ceil(cell / R_f), 1, max_positions_per_axis)`` (spacing ``cell/m``,
-positions at ``(k + 1/2) cell / m`` from the cell's south-west corner; with
-``m = 1`` the position is the cell centre). A lander centred at a position is
-judged on the terrain's rock-free surface (``terrain.ground_height`` when the
-terrain has it, else ``terrain.height``), sampled on a square lattice of
-spacing ``s <= D_f / 6`` (commensurate with the position spacing) at the
-points within ``R_f`` of the position (about 28 samples; at least 9). A
-position is unsafe
+(radius ``R_f``). A lander centred at a landing position is judged on the
+terrain's rock-free surface (``terrain.ground_height`` when the terrain has it,
+else ``terrain.height``), sampled on a square lattice of spacing
+``s <= D_f / 6`` at the points within ``R_f`` of the position (29 samples at
+``s = D_f / 6``, more when ``s`` is smaller). A position is unsafe
 
 * by **slope** if the least-squares plane through those samples is inclined
   more than ``max_slope_deg``;
@@ -22,52 +17,159 @@ position is unsafe
   centre closer than ``R_f + diameter / 2`` (the footprint touches its
   nominal disc);
 * by **crater** if a catalogued crater deeper than ``min_crater_depth_m``
-  (rim crest to floor) has its centre closer than ``R_f + diameter / 2`` (the
-  footprint reaches inside the rim crest).
+  (rim crest to floor) has its centre closer than ``R_f + diameter / 2``.
 
-Terrains without a catalogue (e.g. an imported DEM) have no rock or crater
-hazards; their rocks and pits show up through slope and roughness only.
+The sample offsets are symmetric, so the plane fit decouples into moments
+(``a = sum z / N``, ``b = sum(dx z) / sum(dx^2)``, ``c`` likewise,
+``RSS = sum z^2 - N a^2 - b^2 sum dx^2 - c^2 sum dy^2``, with ``z`` taken
+relative to the centre sample for precision); heights are sampled once per
+tensor grid and shared between positions. Terrains without a catalogue (an
+imported DEM) have no rock or crater hazards; their rocks and pits show up
+through slope and roughness only.
 
-A cell is **unsafe** if the fraction of its positions that are unsafe (any
-hazard) is greater than ``unsafe_fraction`` (default 0: one unsafe position
-makes the cell unsafe, i.e. "a lander aimed anywhere on the cell's lattice
-would be safe" defines safe). Each hazard mask uses the same rule with that
-hazard alone, so with ``unsafe_fraction = 0``,
-``safe == ~(slope | rock | crater | roughness)``.
+Landing positions per cell
+--------------------------
+With ``m = ceil(cell / R_f)``:
+
+* ``m <= 16`` (``max_positions_per_axis``): the full lattice of ``m x m``
+  positions at ``(k + 1/2) cell / m`` from the cell's south-west corner
+  (spacing ``<= R_f``); ``fraction_se = 0``.
+* larger cells (tier 1, 64-128 m): stratified jittered random positions. A
+  first set of 8 x 8 strata (one uniform position per stratum); while the
+  Agresti-Coull standard error of the cell's unsafe fraction,
+  ``sqrt(p~ (1 - p~) / n~)`` with ``n~ = n + 1.96^2``,
+  ``p~ = (X + 1.96^2 / 2) / n~``, exceeds :data:`SE_TARGET` = 0.02, a further
+  independent stratified set of ``k x k`` strata is added, ``k`` the smallest
+  of :data:`_ADD_STRATA` that reaches the number of positions the current
+  estimate needs (all sets of a cell are pooled). Every ``n >= 622`` meets the
+  target for any fraction, so a cell gets 68 (all safe) to at most 640
+  positions and always reports ``fraction_se <= 0.02``. The jitter of each set
+  is one pattern drawn from ``seed`` (default: derived from the grid, so a
+  build is byte-reproducible) and shared by the cells, so whole cell rows and
+  columns evaluate on tensor grids.
+
+A cell's ``unsafe_fraction`` is the share of its positions that are unsafe
+(any cause), ``<cause>_fraction`` the share failing that cause,
+``safe_fraction = 1 - unsafe_fraction``. The bool masks say whether *any*
+position is unsafe (the ``unsafe_fraction`` argument raises that threshold):
+``safe == ~(slope | rock | crater | roughness)``. Worst values (``slope_deg``,
+``roughness_m``, ``rock_height_m``) are maxima over the positions. Tier 3
+(cells no larger than a footprint) uses the binary ``safe``; the continuous
+fraction is the target at tiers 1-2 (and stored at every tier).
+
+Pose-consistent labels (hazard-relative navigation)
+---------------------------------------------------
+The onboard grid (:func:`~landsafe.terrain.grid.frame_grid`) is laid out from
+the navigation pose, and the lander guides relative to its own map, as
+hazard-relative navigation does: a cell is where the sensors *saw* it. With
+``observe`` (:func:`pose_mapping` / :func:`observed_ground_points`), every
+landing position ``(x, y)`` of the onboard grid is replaced, before it is
+judged, by the true ground point the sensors observed there: the point at the
+nav ground estimate ``z = nav z - nav altitude`` is turned into a sensor-frame
+direction with the nav pose, cast from the *true* pose and intersected with
+the true surface. Without ``observe`` the labels are terrain-fixed (the cell
+is the terrain area at its nominal coordinates). Datasets store both
+(``labels`` pose-consistent, ``labels_terrain`` terrain-fixed).
+
+Assessable
+----------
+``assessable_<cause>`` is True where some active sensor that senses the cause
+(:data:`~landsafe.terrain.resolvability.CAUSE_SENSORS`) resolves it at its
+true ground spacing (:func:`~landsafe.terrain.resolvability.resolves`) and
+its true view (:class:`SensorView`) contains the cell's whole footprint reach:
+the disc around the cell's observed ground point (its centre, mapped with
+``observe`` when given) of radius half the cell diagonal + ``R_f`` (+ the
+largest catalogue rock radius for rocks). ``assessable`` is True where the cell
+is assessable for every cause some active sensor resolves at this altitude,
+and False everywhere when none is resolvable (tier 1: the radar alone resolves
+no footprint-scale cause) or no views are given.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import zlib
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.frames import observed_ground_points, project_points
 from landsafe.terrain.grid import SafetyGrid
 from landsafe.terrain.index import pairs_points
 from landsafe.terrain.lander import LanderSpec
+from landsafe.terrain.resolvability import CAUSE_SENSORS, resolves, sensor_spacing_m
+from landsafe.terrain.tables import CAUSES
 
-__all__ = ["GroundTruth", "ground_truth", "candidate_positions"]
+__all__ = ["GroundTruth", "SensorView", "ground_truth", "candidate_positions", "pose_mapping",
+           "sensor_views", "assessable_masks", "SE_TARGET"]
 
 HAZARDS = ("slope", "rock", "crater", "roughness")
+#: Standard error (Agresti-Coull) a randomly sampled cell's unsafe fraction must reach.
+SE_TARGET = 0.02
+_Z2 = 1.96 ** 2
+_FIRST_STRATA = 8
+_ADD_STRATA = (2, 3, 4, 6, 8, 12, 16, 20, 24)
 _MAX_SAMPLES = 4_000_000
+_SHARED_STEPS = 8  # added sets share footprint samples when strata are <= 8 samples apart
+_FLOATS = ("unsafe_fraction", "safe_fraction", "slope_fraction", "roughness_fraction",
+           "rock_fraction", "crater_fraction", "fraction_se", "slope_deg", "roughness_m",
+           "rock_height_m")
+
+
+@dataclass
+class SensorView:
+    """What one active sensor sees: true pose (world-from-sensor), image ``shape``
+    (rows, cols), field of view across the columns (deg) and true ground spacing (m)."""
+
+    name: str
+    pose: np.ndarray
+    shape: tuple[int, int]
+    fov_deg: float
+    spacing_m: float
+
+
+def sensor_views(true_pose, altitude_m: float, active: Sequence[str],
+                 sensors_meta: dict) -> list[SensorView]:
+    """The :class:`SensorView` of each active sensor from the rig meta (``fov_deg``,
+    ``shape``; a scanning lidar's ``scan_fov_deg``, nadir-centred) at the true pose
+    and true altitude (m)."""
+    out = []
+    for name in active:
+        m = sensors_meta[name]
+        fov = float(m.get("scan_fov_deg") or m["fov_deg"])
+        out.append(SensorView(name, np.asarray(true_pose, dtype=float),
+                              tuple(int(v) for v in m["shape"]), fov,
+                              sensor_spacing_m(name, altitude_m, m)))
+    return out
+
+
+def pose_mapping(nav_pose, true_pose, nav_altitude_m: float, surface) -> Callable:
+    """``(x, y) -> (x_obs, y_obs)``: :func:`observed_ground_points` of a frame."""
+    nav = np.asarray(nav_pose, dtype=float)
+    z_nav = float(nav[2, 3]) - float(nav_altitude_m)
+    return lambda x, y: observed_ground_points(nav, true_pose, x, y, z_nav, surface)
 
 
 @dataclass
 class GroundTruth:
-    """Per-cell labels, all arrays (ny, nx).
+    """Per-cell labels, all arrays (ny, nx) (see the module docstring).
 
     Attributes
     ----------
-    safe, slope, rock, crater, roughness : bool arrays
-        Safe cells and per-hazard unsafe masks (see module docstring).
-    unsafe_fraction : float32
-        Fraction of the cell's candidate positions that are unsafe.
+    safe, slope, rock, crater, roughness : bool
+        Safe cells and per-cause unsafe masks (any position unsafe).
+    unsafe_fraction, safe_fraction, <cause>_fraction : float32
+        Shares (1) of the cell's landing positions unsafe / safe / failing a cause.
+    fraction_se : float32
+        Standard error of ``unsafe_fraction`` (0 on a full lattice).
     slope_deg, roughness_m, rock_height_m : float32
-        Worst value over the cell's positions: plane inclination (degrees),
-        RMS plane residual (m), tallest catalogued rock touching the
-        footprint (m, 0 if none).
+        Worst plane inclination (deg), RMS plane residual (m) and tallest
+        catalogued rock touching a footprint (m, 0 if none) over the positions.
+    assessable, assessable_<cause> : bool
+        Whether the resolving sensors saw the whole footprint reach.
     """
 
     safe: np.ndarray
@@ -76,104 +178,294 @@ class GroundTruth:
     crater: np.ndarray
     roughness: np.ndarray
     unsafe_fraction: np.ndarray
+    safe_fraction: np.ndarray
+    slope_fraction: np.ndarray
+    roughness_fraction: np.ndarray
+    rock_fraction: np.ndarray
+    crater_fraction: np.ndarray
+    fraction_se: np.ndarray
     slope_deg: np.ndarray
     roughness_m: np.ndarray
     rock_height_m: np.ndarray
+    assessable: np.ndarray
+    assessable_slope: np.ndarray
+    assessable_roughness: np.ndarray
+    assessable_rock: np.ndarray
+    assessable_crater: np.ndarray
     grid: SafetyGrid
     lander: LanderSpec
     params: dict
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The label arrays by name (for writing to disk)."""
-        return {k: getattr(self, k) for k in ("safe", *HAZARDS, "unsafe_fraction", "slope_deg",
-                                              "roughness_m", "rock_height_m")}
+        keys = ("safe", *HAZARDS, *_FLOATS, "assessable", *(f"assessable_{c}" for c in CAUSES))
+        return {k: getattr(self, k) for k in keys}
 
 
 def candidate_positions(grid: SafetyGrid, lander: LanderSpec, *,
-                        max_positions_per_axis: int = 4) -> tuple[np.ndarray, np.ndarray, int]:
-    """Candidate landing positions of every cell (see module docstring).
+                        max_positions_per_axis: int = 16) -> tuple[np.ndarray, np.ndarray, int]:
+    """Lattice landing positions of every cell (cells with ``m <= max_positions_per_axis``).
 
-    Returns
-    -------
-    x : ndarray, shape (nx * m,)
-        Position x coordinates (m), cell ``i`` owning ``x[i*m:(i+1)*m]``.
-    y : ndarray, shape (ny * m,)
-        Position y coordinates (m), likewise per row of cells.
-    m : int
-        Positions per cell and axis.
+    Returns ``(x (nx * m,), y (ny * m,), m)``: coordinates (m), cell ``i`` owning
+    ``x[i*m:(i+1)*m]``, and positions per cell and axis.
     """
-    m = _positions_per_axis(grid, lander, max_positions_per_axis)
+    m = _positions_per_axis(grid, lander)
+    if m > max_positions_per_axis:
+        raise ConfigError(f"cells of {grid.cell} m need {m} positions per axis, more than "
+                          f"max_positions_per_axis = {max_positions_per_axis} (random tier)")
     step = grid.cell / m
     x = grid.x0 + (np.arange(grid.nx * m) + 0.5) * step
     y = grid.y0 + (np.arange(grid.ny * m) + 0.5) * step
     return x, y, m
 
 
-def _positions_per_axis(grid, lander, max_positions_per_axis) -> int:
-    r = 0.5 * lander.footprint_diameter_m
-    return int(min(max(math.ceil(grid.cell / r - 1e-9), 1), max_positions_per_axis))
+def _positions_per_axis(grid, lander) -> int:
+    return max(math.ceil(grid.cell / (0.5 * lander.footprint_diameter_m) - 1e-9), 1)
 
 
-def _footprint_lattice(step: float, radius: float):
-    """Sample lattice of a footprint: (n, s, ox, oy).
-
-    ``s = step / n <= radius / 3`` is the sample spacing (so a position
-    spacing ``step`` is ``n`` samples), ``ox, oy`` the integer offsets (units
-    of ``s``) of the samples within ``radius``.
-    """
-    n = max(1, math.ceil(step / (radius / 3.0) - 1e-9))
-    s = step / n
+def _offsets(s: float, radius: float):
+    """Integer sample offsets (units of ``s``) within ``radius``: (ox, oy)."""
     a = int(math.floor(radius / s + 1e-9))
     oa = np.arange(-a, a + 1)
     ox, oy = np.meshgrid(oa, oa)
     keep = ox ** 2 + oy ** 2 <= (radius / s) ** 2 + 1e-9
-    return n, s, ox[keep], oy[keep]
+    return ox[keep], oy[keep]
 
 
-def _surface_samples(terrain, px, py, n, s, ox, oy):
-    """Heights (len(py), len(px), S) of the footprint samples of the lattice px x py.
-
-    The samples of all positions lie on one tensor grid (shared x and y
-    coordinates), evaluated in one call.
-    """
-    ix = (np.arange(px.size) * n)[:, None] + ox[None, :]
-    iy = (np.arange(py.size) * n)[:, None] + oy[None, :]
-    ux, cx = np.unique(ix, return_inverse=True)
-    uy, cy = np.unique(iy, return_inverse=True)
-    cx = cx.reshape(ix.shape)
-    cy = cy.reshape(iy.shape)
-    xs = px[0] + ux * s
-    ys = py[0] + uy * s
-    surface = getattr(terrain, "ground_height", None) or terrain.height
-    h = np.asarray(surface(xs[None, :], ys[:, None]), dtype=np.float64)
-    return h[cy[:, None, :], cx[None, :, :]]
+def _surface(terrain):
+    return getattr(terrain, "ground_height", None) or terrain.height
 
 
-def _plane_fit(z, offsets):
-    """Least-squares plane per position: (slope rad, RMS residual m)."""
-    design = np.column_stack([np.ones(len(offsets)), offsets])
-    pinv = np.linalg.pinv(design)  # (3, S)
-    coef = z @ pinv.T  # (..., 3)
-    resid = z - coef @ design.T
-    slope = np.arctan(np.hypot(coef[..., 1], coef[..., 2]))
-    rough = np.sqrt(np.mean(resid * resid, axis=-1))
+class _Fit:
+    """Plane-fit moments over symmetric offsets (``ox``, ``oy`` in units of ``s`` m)."""
+
+    def __init__(self, ox, oy, s):
+        self.ox, self.oy, self.s = ox, oy, s
+        self.n = len(ox)
+        self.sxx = float((ox.astype(float) ** 2).sum())
+        self.syy = float((oy.astype(float) ** 2).sum())
+
+    def __call__(self, get):
+        """``get(dx, dy)`` -> heights at that offset of every position; (slope rad, RMS m)."""
+        h0 = get(0, 0)
+        s0 = s1x = s1y = s2 = 0.0
+        for dx, dy in zip(self.ox.tolist(), self.oy.tolist(), strict=True):
+            z = get(dx, dy) - h0
+            s0 = s0 + z
+            s1x = s1x + dx * z
+            s1y = s1y + dy * z
+            s2 = s2 + z * z
+        a = s0 / self.n
+        b = s1x / self.sxx  # per sample step
+        c = s1y / self.syy
+        rss = s2 - self.n * a * a - b * b * self.sxx - c * c * self.syy
+        slope = np.arctan(np.hypot(b, c) / self.s)
+        return slope, np.sqrt(np.maximum(rss, 0.0) / self.n)
+
+
+def _fit_lattice(surface, fit, px, py, n):
+    """Fits of the tensor lattice px x py (spacing ``n`` samples): (Py, Px) each."""
+    a = int(max(np.abs(fit.ox).max(), 1))
+    s = fit.s
+    xs = px[0] + (np.arange((px.size - 1) * n + 1 + 2 * a) - a) * s
+    slope = np.empty((py.size, px.size))
+    rough = np.empty_like(slope)
+    rows = max(1, _MAX_SAMPLES // (xs.size * n))
+    for r0 in range(0, py.size, rows):
+        r1 = min(r0 + rows, py.size)
+        ys = py[r0] + (np.arange((r1 - r0 - 1) * n + 1 + 2 * a) - a) * s
+        h = np.asarray(surface(xs[None, :], ys[:, None]), dtype=np.float64)
+        ny_, nx_ = (r1 - r0 - 1) * n + 1, (px.size - 1) * n + 1
+
+        def get(dx, dy, h=h, ny_=ny_, nx_=nx_):
+            return h[a + dy:a + dy + ny_:n, a + dx:a + dx + nx_:n]
+
+        slope[r0:r1], rough[r0:r1] = fit(get)
     return slope, rough
 
 
-def _disc_hazard(px, py, cx, cy, reach, value):
-    """Per position (flattened lattice px x py): max ``value`` of discs within ``reach``."""
-    gx = np.broadcast_to(px[None, :], (py.size, px.size)).ravel()
-    gy = np.broadcast_to(py[:, None], (py.size, px.size)).ravel()
+def _fit_points(surface, fit, x, y):
+    """Fits at scattered positions (P,): (slope, rough) each (P,)."""
+    slope = np.empty(x.size)
+    rough = np.empty(x.size)
+    dx = fit.ox * fit.s
+    dy = fit.oy * fit.s
+    idx = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(fit.ox, fit.oy, strict=True))}
+    step = max(1, _MAX_SAMPLES // fit.n)
+    for p0 in range(0, x.size, step):
+        xx = x[p0:p0 + step, None] + dx[None, :]
+        yy = y[p0:p0 + step, None] + dy[None, :]
+        h = np.asarray(surface(xx.ravel(), yy.ravel()), dtype=np.float64).reshape(xx.shape)
+        slope[p0:p0 + step], rough[p0:p0 + step] = fit(lambda a, b, h=h: h[:, idx[(a, b)]])
+    return slope, rough
+
+
+def _fit_tensor(surface, fit, xs, ys):
+    """Fits of positions xs x ys (increasing, far apart), by one tensor call per sample row."""
+    bands = {}
+    for oy in np.unique(fit.oy).tolist():
+        oxs = np.sort(fit.ox[fit.oy == oy])
+        xx = (xs[:, None] + oxs[None, :] * fit.s).ravel()
+        h = np.asarray(surface(xx[None, :], (ys + oy * fit.s)[:, None]), dtype=np.float64)
+        bands[oy] = (h.reshape(ys.size, xs.size, oxs.size), {int(o): k for k, o in
+                                                             enumerate(oxs.tolist())})
+
+    def get(dx, dy):
+        h, col = bands[dy]
+        return h[:, :, col[dx]]
+
+    return fit(get)
+
+
+def _disc_hazard(gx, gy, cx, cy, reach, value):
+    """Per position (flat arrays): max ``value`` of the discs within ``reach`` (0 if none)."""
     out = np.zeros(gx.size)
     for p, d in pairs_points(gx, gy, cx, cy, reach):
         hit = np.hypot(gx[p] - cx[d], gy[p] - cy[d]) < reach[d]
         np.maximum.at(out, p[hit], value[d[hit]])
-    return out.reshape(py.size, px.size)
+    return out
+
+
+class _Catalogue:
+    def __init__(self, terrain, lander):
+        cat = getattr(terrain, "catalogue", None)
+        rocks = list(getattr(cat, "rocks", ()) or ())
+        craters = list(getattr(cat, "craters", ()) or ())
+        self.radius = 0.5 * lander.footprint_diameter_m
+        self.rocks = np.array([[r.x, r.y, r.diameter, r.height] for r in rocks],
+                              dtype=np.float64).reshape(-1, 4)
+        self.max_rock_radius = max((getattr(r, "max_radius", 0.5 * r.diameter) for r in rocks),
+                                   default=0.0)
+        ca = np.array([[c.x, c.y, c.diameter, c.depth] for c in craters],
+                      dtype=np.float64).reshape(-1, 4)
+        self.craters = ca[ca[:, 3] > lander.min_crater_depth_m]
+
+    def rock_height(self, x, y):
+        r = self.rocks
+        if not len(r):
+            return np.zeros(x.size)
+        return _disc_hazard(x, y, r[:, 0], r[:, 1], self.radius + 0.5 * r[:, 2], r[:, 3])
+
+    def crater(self, x, y):
+        c = self.craters
+        if not len(c):
+            return np.zeros(x.size, dtype=bool)
+        return _disc_hazard(x, y, c[:, 0], c[:, 1], self.radius + 0.5 * c[:, 2],
+                            np.ones(len(c))) > 0
+
+
+class _Tally:
+    """Per-cell counts and maxima over evaluated positions."""
+
+    def __init__(self, shape):
+        self.shape = shape
+        size = shape[0] * shape[1]
+        self.n = np.zeros(size)
+        self.count = {k: np.zeros(size) for k in ("any", *CAUSES)}
+        self.worst = {k: np.zeros(size) for k in ("slope", "rough", "rock_h")}
+
+    def add(self, cell, slope, rough, rock_h, crater, lander):
+        cell = cell.ravel()
+        bad = {"slope": slope.ravel() > math.radians(lander.max_slope_deg),
+               "roughness": rough.ravel() > lander.max_roughness_m,
+               "rock": rock_h.ravel() > lander.max_rock_height_m,
+               "crater": crater.ravel()}
+        bad["any"] = bad["slope"] | bad["roughness"] | bad["rock"] | bad["crater"]
+        size = self.n.size
+        self.n += np.bincount(cell, minlength=size)
+        for k, v in bad.items():
+            self.count[k] += np.bincount(cell, weights=v, minlength=size)
+        for k, v in (("slope", slope), ("rough", rough), ("rock_h", rock_h)):
+            np.maximum.at(self.worst[k], cell, v.ravel())
+
+    def se(self):
+        nt = self.n + _Z2
+        pt = (self.count["any"] + 0.5 * _Z2) / nt
+        return np.sqrt(pt * (1.0 - pt) / nt)
+
+
+def _needed_n(p):
+    """Smallest n whose Agresti-Coull SE at fraction ``p`` is <= SE_TARGET (array)."""
+    n = np.arange(1, 641, dtype=float)
+    pt = (p[:, None] * n[None, :] + 0.5 * _Z2) / (n[None, :] + _Z2)
+    ok = np.sqrt(pt * (1.0 - pt) / (n[None, :] + _Z2)) <= SE_TARGET
+    return np.where(ok.any(axis=1), ok.argmax(axis=1) + 1, 640)
+
+
+def _default_seed(grid: SafetyGrid) -> int:
+    return zlib.crc32(json.dumps(grid.to_dict(), sort_keys=True).encode())
+
+
+def _random_set(surface, grid, fit, cells, k, rng, observe):
+    """Positions and fits of one stratified set (k x k strata) over ``cells`` (flat ids)."""
+    u, v = rng.random((2, k, k))  # one jitter pattern per set, shared by the cells
+    nx = grid.nx
+    j, i = np.divmod(cells, nx)
+    rows, cols = np.unique(j), np.unique(i)
+    step = grid.cell / k
+    ax = (np.arange(k)[None, :] + u) * step  # (b, a) offsets in the cell, m
+    ay = (np.arange(k)[:, None] + v) * step
+    radius = fit.s * 3.0
+    n = math.ceil(step / fit.s - 1e-9)
+    if observe is None and k > _FIRST_STRATA and n <= _SHARED_STEPS:
+        # a randomly shifted k x k lattice per cell: its footprints share samples
+        shift = rng.random(2) * step
+        sub = _Fit(*_offsets(step / n, radius), step / n)
+        out = []
+        for c, jj, ii in zip(cells.tolist(), j.tolist(), i.tolist(), strict=True):
+            px = grid.x0 + ii * grid.cell + shift[0] + np.arange(k) * step
+            py = grid.y0 + jj * grid.cell + shift[1] + np.arange(k) * step
+            sl, ro = _fit_lattice(surface, sub, px, py, n)
+            out.append((np.full(k * k, c), np.tile(px, k), np.repeat(py, k), sl.ravel(),
+                        ro.ravel()))
+        return [np.concatenate(t) for t in zip(*out, strict=True)]
+    if observe is None and cells.size >= max(16, 0.4 * rows.size * cols.size):
+        keep = np.isin((rows[:, None] * nx + cols[None, :]).ravel(), cells)
+        cid = (rows[:, None] * nx + cols[None, :]).ravel()[keep]
+        out = []
+        for b in range(k):
+            for a in range(k):
+                xs = grid.x0 + cols * grid.cell + ax[b, a]
+                ys = grid.y0 + rows * grid.cell + ay[b, a]
+                sl, ro = _fit_tensor(surface, fit, xs, ys)
+                x = np.broadcast_to(xs[None, :], sl.shape).ravel()[keep]
+                y = np.broadcast_to(ys[:, None], sl.shape).ravel()[keep]
+                out.append((cid, x, y, sl.ravel()[keep], ro.ravel()[keep]))
+        return [np.concatenate(t) for t in zip(*out, strict=True)]
+    x = (grid.x0 + i * grid.cell)[:, None] + ax.ravel()[None, :]
+    y = (grid.y0 + j * grid.cell)[:, None] + ay.ravel()[None, :]
+    cid = np.repeat(cells, k * k)
+    x, y = x.ravel(), y.ravel()
+    if observe is not None:
+        x, y = observe(x, y)
+    sl, ro = _fit_points(surface, fit, x, y)
+    return cid, x, y, sl, ro
+
+
+def _random_tier(terrain, grid, lander, fit, cat, tally, observe, seed):
+    surface = _surface(terrain)
+    groups = [(_FIRST_STRATA, np.arange(grid.nx * grid.ny))]
+    set_no = 0
+    while groups:
+        for k, cells in groups:
+            rng = np.random.default_rng([seed, set_no])
+            cid, x, y, sl, ro = _random_set(surface, grid, fit, cells, k, rng, observe)
+            tally.add(cid, sl, ro, cat.rock_height(x, y), cat.crater(x, y), lander)
+            set_no += 1
+        todo = np.flatnonzero(tally.se() > SE_TARGET)
+        if not todo.size:
+            break
+        p = tally.count["any"][todo] / tally.n[todo]
+        extra = np.maximum(_needed_n(p) - tally.n[todo], 1)
+        sizes = np.array(_ADD_STRATA)
+        ks = sizes[np.minimum(np.searchsorted(sizes ** 2, extra), sizes.size - 1)]
+        groups = [(int(q), todo[ks == q]) for q in np.unique(ks)]
 
 
 def ground_truth(terrain, grid: SafetyGrid, lander: LanderSpec | None = None, *,
-                 unsafe_fraction: float = 0.0,
-                 max_positions_per_axis: int = 4) -> GroundTruth:
+                 unsafe_fraction: float = 0.0, max_positions_per_axis: int = 16,
+                 observe: Callable | None = None, views: Sequence[SensorView] | None = None,
+                 seed: int | None = None) -> GroundTruth:
     """Label every cell of ``grid`` from the true ``terrain`` (module docstring).
 
     Parameters
@@ -185,13 +477,16 @@ def ground_truth(terrain, grid: SafetyGrid, lander: LanderSpec | None = None, *,
     lander : LanderSpec, optional
         Defaults to ``LanderSpec()``.
     unsafe_fraction : float in [0, 1)
-        A cell is unsafe when more than this fraction of its positions is.
+        The bool masks are True where more than this share of positions fails.
     max_positions_per_axis : int >= 1
-        Bound on candidate positions per cell and axis.
-
-    Returns
-    -------
-    GroundTruth
+        Cells needing more lattice positions per axis are sampled randomly.
+    observe : callable ``(x, y) -> (x, y)``, optional
+        Maps each landing position (m) to the ground point judged there
+        (:func:`pose_mapping`: pose-consistent labels); None = terrain-fixed.
+    views : sequence of SensorView, optional
+        The active sensors' true views, for the assessable masks.
+    seed : int, optional
+        Seed of the random positions (default derived from ``grid``).
     """
     lander = lander if lander is not None else LanderSpec()
     if not 0.0 <= unsafe_fraction < 1.0:
@@ -199,53 +494,99 @@ def ground_truth(terrain, grid: SafetyGrid, lander: LanderSpec | None = None, *,
     if int(max_positions_per_axis) < 1:
         raise ConfigError(f"max_positions_per_axis = {max_positions_per_axis!r}: "
                           "expected an integer >= 1")
-    px, py, m = candidate_positions(grid, lander, max_positions_per_axis=max_positions_per_axis)
     radius = 0.5 * lander.footprint_diameter_m
-    n, s, ox, oy = _footprint_lattice(grid.cell / m, radius)
-    offsets = np.column_stack([ox * s, oy * s])
-    slope = np.empty((py.size, px.size))
-    rough = np.empty((py.size, px.size))
-    rows = max(1, _MAX_SAMPLES // (px.size * len(ox)))  # bound memory on huge grids
-    for r0 in range(0, py.size, rows):
-        z = _surface_samples(terrain, px, py[r0:r0 + rows], n, s, ox, oy)
-        slope[r0:r0 + rows], rough[r0:r0 + rows] = _plane_fit(z, offsets)
-    pos = {
-        "slope": slope > math.radians(lander.max_slope_deg),
-        "roughness": rough > lander.max_roughness_m,
-    }
-    cat = getattr(terrain, "catalogue", None)
-    rocks = list(getattr(cat, "rocks", ()) or ())
-    craters = list(getattr(cat, "craters", ()) or ())
-    rock_h = np.zeros_like(slope)
-    if rocks:
-        ra = np.array([[r.x, r.y, r.diameter, r.height] for r in rocks], dtype=np.float64)
-        rock_h = _disc_hazard(px, py, ra[:, 0], ra[:, 1], radius + 0.5 * ra[:, 2], ra[:, 3])
-    pos["rock"] = rock_h > lander.max_rock_height_m
-    pos["crater"] = np.zeros_like(pos["slope"])
-    if craters:
-        ca = np.array([[c.x, c.y, c.diameter, c.depth] for c in craters], dtype=np.float64)
-        deep = ca[:, 3] > lander.min_crater_depth_m
-        if deep.any():
-            ca = ca[deep]
-            pos["crater"] = _disc_hazard(px, py, ca[:, 0], ca[:, 1], radius + 0.5 * ca[:, 2],
-                                         np.ones(len(ca))) > 0
-
-    def per_cell(a, how):
-        b = a.reshape(grid.ny, m, grid.nx, m)
-        return getattr(b, how)(axis=(1, 3))
-
-    any_unsafe = pos["slope"] | pos["roughness"] | pos["rock"] | pos["crater"]
-    frac = per_cell(any_unsafe.astype(np.float64), "mean")
-    masks = {k: per_cell(v.astype(np.float64), "mean") > unsafe_fraction for k, v in pos.items()}
+    m = _positions_per_axis(grid, lander)
+    cat = _Catalogue(terrain, lander)
+    tally = _Tally(grid.shape)
+    surface = _surface(terrain)
+    seed = _default_seed(grid) if seed is None else int(seed)
+    if m <= max_positions_per_axis:
+        px, py, m = candidate_positions(grid, lander, max_positions_per_axis=m)
+        n = max(1, math.ceil(grid.cell / m / (radius / 3.0) - 1e-9))
+        s = grid.cell / m / n
+        fit = _Fit(*_offsets(s, radius), s)
+        cid = ((np.arange(py.size) // m)[:, None] * grid.nx
+               + (np.arange(px.size) // m)[None, :]).ravel()
+        x = np.broadcast_to(px[None, :], (py.size, px.size)).ravel()
+        y = np.broadcast_to(py[:, None], (py.size, px.size)).ravel()
+        if observe is None:
+            slope, rough = _fit_lattice(surface, fit, px, py, n)
+        else:
+            x, y = observe(x, y)
+            slope, rough = _fit_points(surface, fit, x, y)
+        tally.add(cid, slope, rough, cat.rock_height(x, y), cat.crater(x, y), lander)
+        se = np.zeros(grid.shape)
+        design = {"positions": "lattice", "positions_per_axis": m}
+    else:
+        s = radius / 3.0
+        fit = _Fit(*_offsets(s, radius), s)
+        _random_tier(terrain, grid, lander, fit, cat, tally, observe, seed)
+        se = tally.se().reshape(grid.shape)
+        design = {"positions": "stratified random", "seed": seed,
+                  "se_target": SE_TARGET, "positions_max": int(tally.n.max()),
+                  "positions_min": int(tally.n.min())}
+    shape = grid.shape
+    frac = {k: (v / tally.n).reshape(shape) for k, v in tally.count.items()}
+    masks = {k: frac[k] > unsafe_fraction for k in CAUSES}
+    centre = grid.centers()
+    if observe is not None:
+        centre = observe(centre[0].ravel(), centre[1].ravel())
+        centre = (np.reshape(centre[0], shape), np.reshape(centre[1], shape))
+    assess = assessable_masks(centre[0], centre[1], grid.cell, lander, views or (),
+                              terrain.height, cat.max_rock_radius)
     return GroundTruth(
-        safe=~(frac > unsafe_fraction),
-        slope=masks["slope"], rock=masks["rock"], crater=masks["crater"],
-        roughness=masks["roughness"],
-        unsafe_fraction=frac.astype(np.float32),
-        slope_deg=np.degrees(per_cell(slope, "max")).astype(np.float32),
-        roughness_m=per_cell(rough, "max").astype(np.float32),
-        rock_height_m=per_cell(rock_h, "max").astype(np.float32),
+        safe=~(frac["any"] > unsafe_fraction),
+        **masks,
+        unsafe_fraction=frac["any"].astype(np.float32),
+        safe_fraction=(1.0 - frac["any"]).astype(np.float32),
+        **{f"{k}_fraction": frac[k].astype(np.float32) for k in CAUSES},
+        fraction_se=se.astype(np.float32),
+        slope_deg=np.degrees(tally.worst["slope"]).reshape(shape).astype(np.float32),
+        roughness_m=tally.worst["rough"].reshape(shape).astype(np.float32),
+        rock_height_m=tally.worst["rock_h"].reshape(shape).astype(np.float32),
+        **assess,
         grid=grid, lander=lander,
-        params={"unsafe_fraction": float(unsafe_fraction), "positions_per_axis": m,
-                "samples_per_footprint": int(len(ox)), "sample_spacing_m": float(s)},
+        params={"unsafe_fraction": float(unsafe_fraction), **design,
+                "samples_per_footprint": fit.n, "sample_spacing_m": float(s),
+                "pose_consistent": observe is not None,
+                "views": [v.name for v in views or ()]},
     )
+
+
+def assessable_masks(cx, cy, cell: float, lander: LanderSpec, views: Sequence[SensorView],
+                     surface, max_rock_radius: float = 0.0, *, n_edge: int = 32) -> dict:
+    """``assessable`` and ``assessable_<cause>`` bool masks (module docstring).
+
+    ``cx, cy`` (m) are the cells' observed ground points, ``cell`` the cell side
+    (m), ``surface(x, y)`` the true height; a disc is in a view when ``n_edge``
+    points of its rim (at their true heights) project inside the image, in front.
+    """
+    cx, cy = np.asarray(cx, dtype=float), np.asarray(cy, dtype=float)
+    base = 0.5 * math.sqrt(2.0) * cell + 0.5 * lander.footprint_diameter_m
+    ang = np.linspace(0.0, 2.0 * np.pi, n_edge, endpoint=False)
+    out = {}
+    resolvable = []
+    for cause in CAUSES:
+        reach = base + (max_rock_radius if cause == "rock" else 0.0)
+        ex = cx[..., None] + reach * np.cos(ang)
+        ey = cy[..., None] + reach * np.sin(ang)
+        ez = None
+        seen = np.zeros(cx.shape, dtype=bool)
+        able = [v for v in views if v.name in CAUSE_SENSORS[cause]
+                and resolves(v.name, cause, v.spacing_m, lander)]
+        for v in able:
+            if ez is None:
+                ez = np.asarray(surface(ex, ey), dtype=float)
+            rows, cols, depth = project_points(v.pose, np.stack([ex, ey, ez], axis=-1),
+                                               v.shape, v.fov_deg)
+            inside = ((depth > 0) & (rows >= 0) & (rows <= v.shape[0])
+                      & (cols >= 0) & (cols <= v.shape[1]))
+            seen |= inside.all(axis=-1)
+        if able:
+            resolvable.append(cause)
+        out[f"assessable_{cause}"] = seen
+    overall = np.ones(cx.shape, dtype=bool) if resolvable else np.zeros(cx.shape, dtype=bool)
+    for cause in resolvable:
+        overall &= out[f"assessable_{cause}"]
+    out["assessable"] = overall
+    return out
