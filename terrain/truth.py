@@ -67,8 +67,13 @@ landing position ``(x, y)`` of the onboard grid is replaced, before it is
 judged, by the true ground point the sensors observed there: the point at the
 nav ground estimate ``z = nav z - nav altitude`` is turned into a sensor-frame
 direction with the nav pose, cast from the *true* pose and intersected with
-the true surface. Without ``observe`` the labels are terrain-fixed (the cell
-is the terrain area at its nominal coordinates). Datasets store both
+the true surface. Each position is mapped on its own in cells of fewer than
+4 x 4 lattice positions (tier 3) and on the random tier; larger lattices
+(tier 2) move each cell's lattice by the displacement of the cell centre, so
+its footprints share samples (near nadir the mapping changes by centimetres
+across a cell: attitude error x cell size plus altitude error x cell / altitude).
+Without ``observe`` the labels are terrain-fixed (the cell is the terrain area at
+its nominal coordinates). Datasets store both
 (``labels`` pose-consistent, ``labels_terrain`` terrain-fixed).
 
 Assessable
@@ -113,6 +118,7 @@ _Z2 = 1.96 ** 2
 _FIRST_STRATA = 8
 _ADD_STRATA = (2, 3, 4, 6, 8, 12, 16, 20, 24)
 _MAX_SAMPLES = 4_000_000
+_MOVE_CELLS = 4  # pose-consistent lattices of >= 4 x 4 positions move cell by cell
 _SHARED_STEPS = 8  # added sets share footprint samples when strata are <= 8 samples apart
 _FLOATS = ("unsafe_fraction", "safe_fraction", "slope_fraction", "roughness_fraction",
            "rock_fraction", "crater_fraction", "fraction_se", "slope_deg", "roughness_m",
@@ -298,6 +304,37 @@ def _fit_points(surface, fit, x, y):
         h = np.asarray(surface(xx.ravel(), yy.ravel()), dtype=np.float64).reshape(xx.shape)
         slope[p0:p0 + step], rough[p0:p0 + step] = fit(lambda a, b, h=h: h[:, idx[(a, b)]])
     return slope, rough
+
+
+def _fit_cells_moved(surface, fit, grid, m, n, ddx, ddy):
+    """Lattice fits with each cell's positions moved by its own (ddx, ddy) (ncells,) (m).
+
+    Returns positions and fits, each (ncells, m, m): x, y, slope, rough. A cell's
+    samples lie on one local tensor grid, shared by its positions.
+    """
+    a = int(max(np.abs(fit.ox).max(), 1))
+    step, span = grid.cell / m, (m - 1) * n + 1
+    local = 0.5 * step + (np.arange(span + 2 * a) - a) * fit.s
+    j, i = np.divmod(np.arange(grid.nx * grid.ny), grid.nx)
+    ox = grid.x0 + i * grid.cell + ddx
+    oy = grid.y0 + j * grid.cell + ddy
+    out = [np.empty((j.size, m, m)) for _ in range(4)]
+    chunk = max(1, _MAX_SAMPLES // local.size ** 2)
+    for c0 in range(0, j.size, chunk):
+        c = slice(c0, c0 + chunk)
+        xx = np.broadcast_to((ox[c, None] + local)[:, None, :], (ox[c].size, local.size,
+                                                                 local.size))
+        yy = np.broadcast_to((oy[c, None] + local)[:, :, None], xx.shape)
+        h = np.asarray(surface(xx.ravel(), yy.ravel()), dtype=np.float64).reshape(xx.shape)
+
+        def get(dx, dy, h=h):
+            return h[:, a + dy:a + dy + span:n, a + dx:a + dx + span:n]
+
+        out[2][c], out[3][c] = fit(get)
+        k = 0.5 * step + np.arange(m) * step
+        out[0][c] = np.broadcast_to((ox[c, None] + k)[:, None, :], out[0][c].shape)
+        out[1][c] = np.broadcast_to((oy[c, None] + k)[:, :, None], out[1][c].shape)
+    return out
 
 
 def _fit_tensor(surface, fit, xs, ys):
@@ -511,9 +548,15 @@ def ground_truth(terrain, grid: SafetyGrid, lander: LanderSpec | None = None, *,
         y = np.broadcast_to(py[:, None], (py.size, px.size)).ravel()
         if observe is None:
             slope, rough = _fit_lattice(surface, fit, px, py, n)
-        else:
+        elif m < _MOVE_CELLS:
             x, y = observe(x, y)
             slope, rough = _fit_points(surface, fit, x, y)
+        else:  # each cell moved with the displacement of its centre
+            cx, cy = (a.ravel() for a in grid.centers())
+            mx, my = observe(cx, cy)
+            x, y, slope, rough = (a.ravel() for a in _fit_cells_moved(
+                surface, fit, grid, m, n, mx - cx, my - cy))
+            cid = np.repeat(np.arange(grid.nx * grid.ny), m * m)
         tally.add(cid, slope, rough, cat.rock_height(x, y), cat.crater(x, y), lander)
         se = np.zeros(grid.shape)
         design = {"positions": "lattice", "positions_per_axis": m}

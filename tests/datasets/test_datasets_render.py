@@ -90,13 +90,23 @@ def test_reload_gives_the_rendered_arrays(built, recipe):
     pose = np.asarray(s.meta["truth"]["pose"])
     rng = np.linalg.norm(pts - pose[:3, 3], axis=-1)
     np.testing.assert_allclose(rng, s.truth["camera_true_range"], rtol=1e-4)
-    # the labels are the terrain package's ground truth on the stored grid
+    # the labels are the terrain package's ground truth on the stored grid: terrain-fixed,
+    # and pose-consistent (judged where the sensors looked, from the nav and true poses)
     from landsafe.terrain import LanderSpec, Terrain, TerrainSpec, ground_truth
+    from landsafe.terrain.truth import pose_mapping
 
     terrain = Terrain(TerrainSpec.from_mapping(s.meta["terrain_spec"]),
                       seed=s.meta["seeds"]["terrain"]["seed"])
-    gt = ground_truth(terrain, s.grid, LanderSpec.from_mapping(s.meta["lander"]))
-    np.testing.assert_array_equal(gt.safe, s.labels.safe)
+    lander = LanderSpec.from_mapping(s.meta["lander"])
+    gt = ground_truth(terrain, s.grid, lander)
+    np.testing.assert_array_equal(gt.safe, s.labels_terrain.safe)
+    np.testing.assert_array_equal(gt.unsafe_fraction, s.labels_terrain.unsafe_fraction)
+    observe = pose_mapping(o.meta["nav_pose"], pose, o.meta["altitude"], terrain.ground_height)
+    gp = ground_truth(terrain, s.grid, lander, observe=observe)
+    np.testing.assert_array_equal(gp.safe, s.labels.safe)
+    np.testing.assert_array_equal(gp.unsafe_fraction, s.labels.unsafe_fraction)
+    # tier 3 at 300 m: the 64-pixel camera (0.82 m pixels) resolves craters, not 1 m rocks
+    assert s.labels.assessable_crater.any() and not s.labels.assessable_rock.any()
 
 
 def test_same_seed_same_bytes_in_a_worker_process(built, recipe, tmp_path):

@@ -55,7 +55,7 @@ def test_pose_consistent_labels_equal_the_terrain_labels_of_the_shifted_grid():
     shift = np.array([1.25, -0.5])
     true = nadir_pose([0.0, 0.0, H - 2.0])
     nav = nadir_pose([shift[0], shift[1], H - 2.0])
-    for cell, n in ((1.0, 32), (4.0, 8)):
+    for cell, n in ((1.0, 32), (4.0, 8), (8.0, 4)):  # per position; per cell (m = 4)
         grid = SafetyGrid(-16.0, -16.0, cell, n, n)
         observe = pose_mapping(nav, true, H, terrain.ground_height)  # nav ground z = -2
         pose = ground_truth(terrain, grid, LANDER, observe=observe)
