@@ -42,11 +42,16 @@ With ``m = ceil(cell / R_f)``:
   independent stratified set of ``k x k`` strata is added, ``k`` the smallest
   of :data:`_ADD_STRATA` that reaches the number of positions the current
   estimate needs (all sets of a cell are pooled). Every ``n >= 622`` meets the
-  target for any fraction, so a cell gets 68 (all safe) to at most 640
-  positions and always reports ``fraction_se <= 0.02``. The jitter of each set
-  is one pattern drawn from ``seed`` (default: derived from the grid, so a
-  build is byte-reproducible) and shared by the cells, so whole cell rows and
-  columns evaluate on tensor grids.
+  target for any fraction, so a cell gets 68 (all safe) to at most 640 random
+  positions and reports ``fraction_se <= 0.02``. Where the positions still
+  needed would cost more height samples than the cell's full lattice
+  (``m x m``, spacing ``<= R_f``, footprints sharing samples: a mixed 64 m
+  cell), the cell takes the full lattice instead: exact, ``fraction_se = 0``.
+  The jitter of each set is one pattern drawn from ``seed`` (default: derived
+  from the grid, so a build is byte-reproducible) and shared by the cells, so
+  whole cell rows and columns evaluate on tensor grids; sets added to cells
+  with strata at most 5 samples apart are randomly shifted ``k x k`` lattices
+  (systematic sampling), whose footprints share samples.
 
 A cell's ``unsafe_fraction`` is the share of its positions that are unsafe
 (any cause), ``<cause>_fraction`` the share failing that cause,
@@ -119,7 +124,8 @@ _FIRST_STRATA = 8
 _ADD_STRATA = (2, 3, 4, 6, 8, 12, 16, 20, 24)
 _MAX_SAMPLES = 4_000_000
 _MOVE_CELLS = 4  # pose-consistent lattices of >= 4 x 4 positions move cell by cell
-_SHARED_STEPS = 8  # added sets share footprint samples when strata are <= 8 samples apart
+_SHARED_STEPS = 5  # added sets share footprint samples when strata are <= 5 samples apart
+_RANDOM_COST = 1.5  # a random position's sample costs this many shared lattice samples
 _FLOATS = ("unsafe_fraction", "safe_fraction", "slope_fraction", "roughness_fraction",
            "rock_fraction", "crater_fraction", "fraction_se", "slope_deg", "roughness_m",
            "rock_height_m")
@@ -306,8 +312,8 @@ def _fit_points(surface, fit, x, y):
     return slope, rough
 
 
-def _fit_cells_moved(surface, fit, grid, m, n, ddx, ddy):
-    """Lattice fits with each cell's positions moved by its own (ddx, ddy) (ncells,) (m).
+def _fit_cells_moved(surface, fit, grid, m, n, ddx, ddy, cells=None):
+    """Lattice fits of ``cells`` (flat ids, default all), each moved by its (ddx, ddy) (m).
 
     Returns positions and fits, each (ncells, m, m): x, y, slope, rough. A cell's
     samples lie on one local tensor grid, shared by its positions.
@@ -315,7 +321,8 @@ def _fit_cells_moved(surface, fit, grid, m, n, ddx, ddy):
     a = int(max(np.abs(fit.ox).max(), 1))
     step, span = grid.cell / m, (m - 1) * n + 1
     local = 0.5 * step + (np.arange(span + 2 * a) - a) * fit.s
-    j, i = np.divmod(np.arange(grid.nx * grid.ny), grid.nx)
+    cells = np.arange(grid.nx * grid.ny) if cells is None else cells
+    j, i = np.divmod(cells, grid.nx)
     ox = grid.x0 + i * grid.cell + ddx
     oy = grid.y0 + j * grid.cell + ddy
     out = [np.empty((j.size, m, m)) for _ in range(4)]
@@ -400,6 +407,7 @@ class _Tally:
         self.n = np.zeros(size)
         self.count = {k: np.zeros(size) for k in ("any", *CAUSES)}
         self.worst = {k: np.zeros(size) for k in ("slope", "rough", "rock_h")}
+        self.exact = np.zeros(size, dtype=bool)  # cells evaluated on their full lattice
 
     def add(self, cell, slope, rough, rock_h, crater, lander):
         cell = cell.ravel()
@@ -415,10 +423,15 @@ class _Tally:
         for k, v in (("slope", slope), ("rough", rough), ("rock_h", rock_h)):
             np.maximum.at(self.worst[k], cell, v.ravel())
 
+    def reset(self, cells):
+        """Forget what was tallied for ``cells`` (flat ids)."""
+        for a in (self.n, *self.count.values(), *self.worst.values()):
+            a[cells] = 0.0
+
     def se(self):
         nt = self.n + _Z2
         pt = (self.count["any"] + 0.5 * _Z2) / nt
-        return np.sqrt(pt * (1.0 - pt) / nt)
+        return np.where(self.exact, 0.0, np.sqrt(pt * (1.0 - pt) / nt))
 
 
 def _needed_n(p):
@@ -479,10 +492,43 @@ def _random_set(surface, grid, fit, cells, k, rng, observe):
     return cid, x, y, sl, ro
 
 
+def _lattice_cells(surface, grid, lander, cells, observe):
+    """Full-lattice positions and fits of ``cells`` (flat ids): cid, x, y, slope, rough."""
+    radius = 0.5 * lander.footprint_diameter_m
+    m = _positions_per_axis(grid, lander)
+    n = max(1, math.ceil(grid.cell / m / (radius / 3.0) - 1e-9))
+    s = grid.cell / m / n
+    fit = _Fit(*_offsets(s, radius), s)
+    j, i = np.divmod(cells, grid.nx)
+    k = (np.arange(m) + 0.5) * grid.cell / m
+    if observe is not None:  # each cell moved with the displacement of its centre
+        cx, cy = grid.x0 + (i + 0.5) * grid.cell, grid.y0 + (j + 0.5) * grid.cell
+        mx, my = observe(cx, cy)
+        x, y, sl, ro = _fit_cells_moved(surface, fit, grid, m, n, mx - cx, my - cy, cells)
+        return np.repeat(cells, m * m), x.ravel(), y.ravel(), sl.ravel(), ro.ravel()
+    out = []
+    for c, jj, ii in zip(cells.tolist(), j.tolist(), i.tolist(), strict=True):
+        px = grid.x0 + ii * grid.cell + k
+        py = grid.y0 + jj * grid.cell + k
+        sl, ro = _fit_lattice(surface, fit, px, py, n)
+        out.append((np.full(m * m, c), np.tile(px, m), np.repeat(py, m), sl.ravel(),
+                    ro.ravel()))
+    return [np.concatenate(t) for t in zip(*out, strict=True)]
+
+
+def _lattice_cost(grid, lander) -> float:
+    """Height samples of one cell's full lattice (its footprints share samples)."""
+    radius = 0.5 * lander.footprint_diameter_m
+    m = _positions_per_axis(grid, lander)
+    n = max(1, math.ceil(grid.cell / m / (radius / 3.0) - 1e-9))
+    return float(((m - 1) * n + 1 + 2 * math.floor(radius / (grid.cell / m / n) + 1e-9)) ** 2)
+
+
 def _random_tier(terrain, grid, lander, fit, cat, tally, observe, seed):
     surface = _surface(terrain)
     groups = [(_FIRST_STRATA, np.arange(grid.nx * grid.ny))]
     set_no = 0
+    lattice_cost = _lattice_cost(grid, lander)
     while groups:
         for k, cells in groups:
             rng = np.random.default_rng([seed, set_no])
@@ -494,6 +540,16 @@ def _random_tier(terrain, grid, lander, fit, cat, tally, observe, seed):
             break
         p = tally.count["any"][todo] / tally.n[todo]
         extra = np.maximum(_needed_n(p) - tally.n[todo], 1)
+        # where the added positions would cost more height samples than the full lattice
+        # (spacing <= R_f, footprints sharing samples), the cell takes its lattice: exact
+        full = extra * fit.n * _RANDOM_COST >= lattice_cost
+        if full.any():
+            cells = todo[full]
+            tally.reset(cells)
+            cid, x, y, sl, ro = _lattice_cells(surface, grid, lander, cells, observe)
+            tally.add(cid, sl, ro, cat.rock_height(x, y), cat.crater(x, y), lander)
+            tally.exact[cells] = True
+            todo, extra = todo[~full], extra[~full]
         sizes = np.array(_ADD_STRATA)
         ks = sizes[np.minimum(np.searchsorted(sizes ** 2, extra), sizes.size - 1)]
         groups = [(int(q), todo[ks == q]) for q in np.unique(ks)]
@@ -567,7 +623,7 @@ def ground_truth(terrain, grid: SafetyGrid, lander: LanderSpec | None = None, *,
         se = tally.se().reshape(grid.shape)
         design = {"positions": "stratified random", "seed": seed,
                   "se_target": SE_TARGET, "positions_max": int(tally.n.max()),
-                  "positions_min": int(tally.n.min())}
+                  "positions_min": int(tally.n.min()), "lattice_cells": int(tally.exact.sum())}
     shape = grid.shape
     frac = {k: (v / tally.n).reshape(shape) for k, v in tally.count.items()}
     masks = {k: frac[k] > unsafe_fraction for k in CAUSES}

@@ -124,13 +124,20 @@ def test_coarse_cells_meet_the_se_rule_and_agree_with_the_dense_lattice():
     grid = SafetyGrid(0.0, 0.0, 64.0, 3, 3)  # m = 32 > 16: random positions
     gt = ground_truth(terrain, grid, LANDER)
     assert gt.params["positions"] == "stratified random"
-    assert (gt.fraction_se <= SE_TARGET + 1e-7).all() and (gt.fraction_se > 0).all()
+    assert (gt.fraction_se <= SE_TARGET + 1e-7).all()
     dense = ground_truth(terrain, grid, LANDER, max_positions_per_axis=32)  # 32 x 32 lattice
     assert dense.params["positions"] == "lattice" and (dense.fraction_se == 0).all()
-    mixed = (dense.unsafe_fraction > 0.05) & (dense.unsafe_fraction < 0.95)
-    assert mixed.sum() >= 3
+    mixed = (dense.unsafe_fraction > 0.01) & (dense.unsafe_fraction < 0.99)
+    assert mixed.sum() >= 5
+    # random cells agree with the dense lattice within 3 SE; cells whose random estimate
+    # would have cost more than their lattice took the lattice: SE 0 and equal to it
+    rand = gt.fraction_se > 0
+    assert (rand & mixed).sum() >= 2 and (~rand & mixed).sum() >= 2
+    assert gt.params["lattice_cells"] == (~rand).sum()
     diff = np.abs(gt.unsafe_fraction - dense.unsafe_fraction)
-    assert (diff <= 3 * gt.fraction_se).all(), (diff, gt.fraction_se)
+    assert (diff[rand] <= 3 * gt.fraction_se[rand]).all(), (diff, gt.fraction_se)
+    np.testing.assert_allclose(gt.unsafe_fraction[~rand], dense.unsafe_fraction[~rand],
+                               atol=1e-6)
     for k in ("rock", "crater", "slope"):
         d = np.abs(getattr(gt, f"{k}_fraction") - getattr(dense, f"{k}_fraction"))
         assert (d <= 3 * SE_TARGET + 1e-6).all(), k
