@@ -126,9 +126,12 @@ Rebuild (byte-identical for the same recipe and seed):
   (`radar.range`, `radar.window_start`, `radar.valid`), `radar_waveform.exr`
   (`radar.waveform`, one row per beam), `truth_<sensor>.exr` (true hit points
   `points.X/Y/Z`, `true_range`, hazard masks `hazard.rock` / `hazard.crater`,
-  `valid`), `labels.exr` (cell labels `labels.safe`, `labels.slope`,
-  `labels.rock`, `labels.crater`, `labels.roughness` and the ground truth's
-  float layers), `meta.json` (onboard meta under `onboard`; ground truth only
+  `valid`), `labels.exr` (pose-consistent cell labels: each onboard cell
+  judged where the sensors observed it; `labels.safe`, `labels.slope`,
+  `labels.rock`, `labels.crater`, `labels.roughness`, `labels.assessable*`
+  masks, the safe-area and per-cause fractions `labels.*_fraction`,
+  `labels.fraction_se` and the worst values), `labels_terrain.exr` (the same
+  keys, terrain-fixed cells), `meta.json` (onboard meta under `onboard`; ground truth only
   under `truth`; seeds, rig, lander, grid, channel schema under `layers`),
   `SHA256SUMS` (`sha256sum -c` format)
 - `terrains/<terrain>/catalogue.json`: the terrain's hazard catalogue

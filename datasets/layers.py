@@ -16,7 +16,7 @@ finite; NaN = no hit). Labels (the ``(ny, nx)`` safety grid, see
 :mod:`landsafe.terrain.truth`), two sets: ``labels.exr`` (pose-consistent:
 each onboard cell judged where the sensors observed it) and
 ``labels_terrain.exr`` (terrain-fixed), channels ``<stem>.<key>``: the bool
-masks of :data:`LABEL_KEYS` (``safe``, ``slope``, ``rock``, ``crater``,
+masks of :data:`LABEL_MASKS` (``safe``, ``slope``, ``rock``, ``crater``,
 ``roughness``, ``assessable``, ``assessable_<cause>``) and the float layers
 (``unsafe_fraction``, ``safe_fraction``, ``<cause>_fraction``,
 ``fraction_se``, ``slope_deg``, ``roughness_m``, ``rock_height_m``).
@@ -35,6 +35,7 @@ import numpy as np
 __all__ = [
     "SENSOR_LAYERS",
     "LABEL_KEYS",
+    "LABEL_MASKS",
     "LABEL_STEMS",
     "observation_layers",
     "truth_layers",
@@ -55,9 +56,11 @@ SENSOR_LAYERS = (
     ("radar", "radar_window_start", "radar.window_start", False),
     ("radar_waveform", "radar_waveform", "radar.waveform", False),
 )
-#: Cell-level label masks (ground_truth attributes), stored as bool.
-LABEL_KEYS = ("safe", "slope", "rock", "crater", "roughness", "assessable",
-              "assessable_slope", "assessable_roughness", "assessable_rock", "assessable_crater")
+#: The cell-level hazard masks every label set has (ground_truth attributes), stored as bool.
+LABEL_KEYS = ("safe", "slope", "rock", "crater", "roughness")
+#: Every bool mask of a label set: the hazard masks and the assessable masks.
+LABEL_MASKS = (*LABEL_KEYS, "assessable", "assessable_slope", "assessable_roughness",
+               "assessable_rock", "assessable_crater")
 #: The label files: pose-consistent (the default) and terrain-fixed.
 LABEL_STEMS = ("labels", "labels_terrain")
 _SENSORS = ("camera", "lidar", "radar")
@@ -165,7 +168,7 @@ def label_layers(labels, stem: str = "labels") -> dict[str, dict[str, np.ndarray
     """``<stem>.exr`` channels from a ground-truth object or mapping of ``(ny, nx)`` arrays.
 
     ``stem`` is ``labels`` (pose-consistent) or ``labels_terrain`` (terrain-fixed).
-    The masks of :data:`LABEL_KEYS` are stored as bool; further arrays of a
+    The masks of :data:`LABEL_MASKS` are stored as bool; further arrays of a
     ``GroundTruth`` (``arrays()``: ``unsafe_fraction``, ``slope_deg``, ...) as
     they are.
     """
@@ -180,7 +183,7 @@ def label_layers(labels, stem: str = "labels") -> dict[str, dict[str, np.ndarray
     chans = {}
     for k, v in arrays.items():
         v = np.asarray(v)
-        chans[f"{stem}.{k}"] = v.astype(bool) if k in LABEL_KEYS else v
+        chans[f"{stem}.{k}"] = v.astype(bool) if k in LABEL_MASKS else v
     return {stem: chans}
 
 

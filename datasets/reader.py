@@ -175,7 +175,8 @@ class Sample:
 
         Keys: ``camera``, ``camera_counts`` (int32, zeros if absent),
         ``lidar_range``, ``lidar_intensity``, ``radar_range``, ``valid_<sensor>``
-        masks, ``labels_<name>`` masks, ``tier``, ``altitude``, ``nav_pose``
+        masks, ``labels_<name>`` (and ``labels_terrain_<name>``) arrays, ``tier``,
+        ``altitude``, ``nav_pose``
         (4, 4), ``sun_direction`` (3,), ``grid`` (x0, y0, cell) and ``index``;
         with ``truth=True`` also ``truth_<group>_<key>`` arrays.
         """
@@ -191,6 +192,9 @@ class Sample:
                 out[f"valid_{stem}"] = self.layer(stem)[f"{stem}.valid"]
         for k, v in self.labels.as_dict().items():
             out[f"labels_{k}"] = v
+        if "labels_terrain" in self.meta["layers"]:
+            for k, v in self.labels_terrain.as_dict().items():
+                out[f"labels_terrain_{k}"] = v
         m = o.meta
         out["tier"] = self.tier
         out["altitude"] = float(m.get("altitude", np.nan))
