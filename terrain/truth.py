@@ -125,7 +125,7 @@ _ADD_STRATA = (2, 3, 4, 6, 8, 12, 16, 20, 24)
 _MAX_SAMPLES = 4_000_000
 _MOVE_CELLS = 4  # pose-consistent lattices of >= 4 x 4 positions move cell by cell
 _SHARED_STEPS = 5  # added sets share footprint samples when strata are <= 5 samples apart
-_RANDOM_COST = 1.5  # a random position's sample costs this many shared lattice samples
+_RANDOM_COST = 3.5  # a random position's sample costs about this many shared lattice samples
 _FLOATS = ("unsafe_fraction", "safe_fraction", "slope_fraction", "roughness_fraction",
            "rock_fraction", "crater_fraction", "fraction_se", "slope_deg", "roughness_m",
            "rock_height_m")
