@@ -123,6 +123,7 @@ _Z2 = 1.96 ** 2
 _FIRST_STRATA = 8
 _ADD_STRATA = (2, 3, 4, 6, 8, 12, 16, 20, 24)
 _MAX_SAMPLES = 4_000_000
+_TENSOR_MIN = 2500  # a cell raster of this many samples evaluates faster on its own grid
 _MOVE_CELLS = 4  # pose-consistent lattices of >= 4 x 4 positions move cell by cell
 _SHARED_STEPS = 5  # added sets share footprint samples when strata are <= 5 samples apart
 _RANDOM_COST = 3.5  # a random position's sample costs about this many shared lattice samples
@@ -326,13 +327,18 @@ def _fit_cells_moved(surface, fit, grid, m, n, ddx, ddy, cells=None):
     ox = grid.x0 + i * grid.cell + ddx
     oy = grid.y0 + j * grid.cell + ddy
     out = [np.empty((j.size, m, m)) for _ in range(4)]
-    chunk = max(1, _MAX_SAMPLES // local.size ** 2)
+    # big rasters: one tensor call per cell; small ones: many cells per scattered call
+    chunk = 1 if local.size ** 2 >= _TENSOR_MIN else max(1, _MAX_SAMPLES // local.size ** 2)
     for c0 in range(0, j.size, chunk):
         c = slice(c0, c0 + chunk)
-        xx = np.broadcast_to((ox[c, None] + local)[:, None, :], (ox[c].size, local.size,
-                                                                 local.size))
-        yy = np.broadcast_to((oy[c, None] + local)[:, :, None], xx.shape)
-        h = np.asarray(surface(xx.ravel(), yy.ravel()), dtype=np.float64).reshape(xx.shape)
+        if chunk == 1:
+            h = np.asarray(surface((ox[c0] + local)[None, :], (oy[c0] + local)[:, None]),
+                           dtype=np.float64)[None]
+        else:
+            xx = np.broadcast_to((ox[c, None] + local)[:, None, :],
+                                 (ox[c].size, local.size, local.size))
+            yy = np.broadcast_to((oy[c, None] + local)[:, :, None], xx.shape)
+            h = np.asarray(surface(xx.ravel(), yy.ravel()), dtype=np.float64).reshape(xx.shape)
 
         def get(dx, dy, h=h):
             return h[:, a + dy:a + dy + span:n, a + dx:a + dx + span:n]
@@ -493,27 +499,23 @@ def _random_set(surface, grid, fit, cells, k, rng, observe):
 
 
 def _lattice_cells(surface, grid, lander, cells, observe):
-    """Full-lattice positions and fits of ``cells`` (flat ids): cid, x, y, slope, rough."""
+    """Full-lattice positions and fits of ``cells`` (flat ids): cid, x, y, slope, rough.
+
+    With ``observe`` each cell's lattice moves with the displacement of its centre.
+    """
     radius = 0.5 * lander.footprint_diameter_m
     m = _positions_per_axis(grid, lander)
     n = max(1, math.ceil(grid.cell / m / (radius / 3.0) - 1e-9))
     s = grid.cell / m / n
     fit = _Fit(*_offsets(s, radius), s)
     j, i = np.divmod(cells, grid.nx)
-    k = (np.arange(m) + 0.5) * grid.cell / m
-    if observe is not None:  # each cell moved with the displacement of its centre
+    ddx = ddy = np.zeros(cells.size)
+    if observe is not None:
         cx, cy = grid.x0 + (i + 0.5) * grid.cell, grid.y0 + (j + 0.5) * grid.cell
         mx, my = observe(cx, cy)
-        x, y, sl, ro = _fit_cells_moved(surface, fit, grid, m, n, mx - cx, my - cy, cells)
-        return np.repeat(cells, m * m), x.ravel(), y.ravel(), sl.ravel(), ro.ravel()
-    out = []
-    for c, jj, ii in zip(cells.tolist(), j.tolist(), i.tolist(), strict=True):
-        px = grid.x0 + ii * grid.cell + k
-        py = grid.y0 + jj * grid.cell + k
-        sl, ro = _fit_lattice(surface, fit, px, py, n)
-        out.append((np.full(m * m, c), np.tile(px, m), np.repeat(py, m), sl.ravel(),
-                    ro.ravel()))
-    return [np.concatenate(t) for t in zip(*out, strict=True)]
+        ddx, ddy = mx - cx, my - cy
+    x, y, sl, ro = _fit_cells_moved(surface, fit, grid, m, n, ddx, ddy, cells)
+    return np.repeat(cells, m * m), x.ravel(), y.ravel(), sl.ravel(), ro.ravel()
 
 
 def _lattice_cost(grid, lander) -> float:
