@@ -7,7 +7,8 @@ craters; target <= 2 s on one core. ``sample_points_512``: the same terrain at
 ``truth_64_cell64``: terrain-fixed ``ground_truth`` on a 64 x 64 safety grid of
 4 m / 64 m cells (4 m lander; a 2 x 2 lattice of positions per cell / 68-640
 stratified random positions per cell, SE <= 0.02); before issue 11 (2 x 2 /
-4 x 4 positions) they took 0.080 s / 1.75-1.86 s, goal <= 5x.
+4 x 4 positions) they took 0.080 s / 1.75-2.1 s, goal <= 5x (issue 11, on the
+shared 2-core dev machine: 0.079 s / 8.7 s).
 ``truth_32_cell16``: a tier-2 grid (32 x 32 cells of 16 m, 8 x 8 lattice).
 ``truth_pose_64_cell4``: the pose-consistent labels of the 4 m grid (nav pose
 1.5 m off the true one: every position mapped and evaluated on its own).
