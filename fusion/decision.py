@@ -133,20 +133,42 @@ class LearnedFusion:
         return np.where(ok, _logit(np.where(ok, S, 0.5)), 0.0), ok.any(axis=1), shape
 
     def fit(self, scores: Mapping, y, *, provenance: Mapping | None = None) -> LearnedFusion:
-        """Fit on validation cells: ``scores`` engine -> grid(s), ``y`` 1 = safe."""
-        from sklearn.linear_model import LogisticRegression
+        """Fit on validation cells: ``scores`` engine -> grid(s), ``y`` 1 = safe.
+
+        The weights are constrained to be >= 0: every engine's score says "higher
+        is safer", so a safer engine score may never lower the fused safety. An
+        unconstrained fit on a small, lopsided validation split can invert an
+        engine (a negative weight), which then ranks unseen frames backwards.
+        Minimises ``C * sum(log-loss) + |w|^2 / 2`` (scikit-learn's convention)
+        with L-BFGS-B, the bias unbounded.
+        """
+        from scipy.optimize import minimize
 
         if self.engines is None:
             self.engines = tuple(scores)
         Z, anyp, _ = self._design(scores)
         y = np.asarray(y, dtype=float).reshape(-1)
         keep = anyp & np.isfinite(y)
-        yk = y[keep].astype(int)
+        Zk, yk = Z[keep], y[keep].astype(int)
         if len(np.unique(yk)) < 2:
             raise LandsafeError("LearnedFusion.fit: needs both safe and unsafe cells")
-        lr = LogisticRegression(C=self.C).fit(Z[keep], yk)
-        self.coef_ = lr.coef_[0].astype(float)
-        self.intercept_ = float(lr.intercept_[0])
+        sign = 2.0 * yk - 1.0
+        k = Zk.shape[1]
+
+        def loss(theta):
+            w, b = theta[:k], theta[k]
+            m = sign * (Zk @ w + b)
+            # log(1 + exp(-m)) and its gradient, stable for large |m|
+            lv = np.logaddexp(0.0, -m)
+            g = -sign * 0.5 * (1.0 - np.tanh(0.5 * m))
+            grad = np.concatenate([self.C * (Zk.T @ g) + w, [self.C * g.sum()]])
+            return self.C * lv.sum() + 0.5 * w @ w, grad
+
+        theta0 = np.zeros(k + 1)
+        res = minimize(loss, theta0, jac=True, method="L-BFGS-B",
+                       bounds=[(0.0, None)] * k + [(None, None)])
+        self.coef_ = res.x[:k].astype(float)
+        self.intercept_ = float(res.x[k])
         self.provenance = dict(provenance or {})
         return self
 

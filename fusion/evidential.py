@@ -12,12 +12,15 @@ DESIGN.md and the tests). That is the ``printed`` form (Dempster over sensors,
 Table 7-8 certainty; default of the ``paper`` feature set).
 
 **Veto form** (``form="veto"``, default of the ``landsafe`` set). Each hazard
-cause c (slope, roughness, rock, crater) has its own frame {absent, present};
-the area evidence (``AREA_FEATURES``) is one more frame. Every feature gives a
-mass on its cause's frame (``[veto]`` in ``evidential.toml``), discounted by
-``reliability[sensor] x c_f``, the certainty that the sensor resolves the cause
-(:func:`~landsafe.fusion.certainty.feature_certainty`; 1 for area features), so
-an unresolved feature is vacuous. The masses of one frame are combined by
+cause c (slope, roughness, rock, crater) has its own frame {absent, present}.
+Every feature gives a mass on its cause's frame (``[veto]`` in
+``evidential.toml``), discounted by ``reliability[sensor] x c_f``, the
+certainty that the sensor resolves the cause
+(:func:`~landsafe.fusion.certainty.feature_certainty`), so an unresolved
+feature is vacuous; an area feature (``AREA_FEATURES``: relief at the radar
+baseline, camera texture) is discounted by ``reliability x (1 - C_c)`` with
+``C_c`` the largest certainty of the cause's resolving features in the cell, so
+it speaks only where the cause is not resolved. The masses of one frame are combined by
 Dempster's rule. A cell is safe iff every cause is absent: on the product frame
 of the (independent) causes, the conjunctive combination of the cylindrical
 extensions has no conflict and its plausibility of "all absent" is the product
@@ -273,7 +276,18 @@ class EvidentialEngine:
         shape = np.shape(next(iter(features.values())))
         groups: dict = {}
         seen = np.zeros(shape, dtype=bool)
-        for f in fz.veto_features(features, context, tier):
+        feats = fz.veto_features(features, context, tier)
+        cert, resolved = {}, {}      # per feature c_f; per cause C_c = max_f c_f
+        for f in feats:
+            if f in AREA_FEATURES:
+                continue
+            ok = ~np.isnan(np.asarray(features[f], float))
+            c = (np.broadcast_to(feature_certainty(f, context, lander), shape)
+                 if self.use_certainty else np.ones(shape))
+            cert[f] = np.where(ok, c, 0.0)
+            cause = FEATURE_CAUSE[f]
+            resolved[cause] = np.maximum(resolved.get(cause, 0.0), cert[f])
+        for f in feats:
             var = fz.veto_variable(f)
             try:
                 table = self.mapping["veto"][var]
@@ -283,11 +297,14 @@ class EvidentialEngine:
             ma, mp = _feature_mass(parts[var], table, features[f])
             seen |= ~np.isnan(ma)
             r = self.reliability[FEATURE_SENSOR[f]]
-            group = "area" if f in AREA_FEATURES else FEATURE_CAUSE[f]
-            if group != "area" and self.use_certainty:
-                r = r * np.broadcast_to(feature_certainty(f, context, lander), shape)
+            cause = FEATURE_CAUSE[f]
+            if f in AREA_FEATURES:
+                # area evidence speaks only as far as the resolving sensors cannot
+                r = r * (1.0 - resolved.get(cause, 0.0))
+            else:
+                r = r * cert[f]
             da, dp = r * ma, r * mp                       # Shafer discounting
-            groups.setdefault(group, []).append((da, dp, 1.0 - da - dp))  # NaN -> vacuous
+            groups.setdefault(cause, []).append((da, dp, 1.0 - da - dp))  # NaN -> vacuous
         layers: dict = {}
         score = np.ones(shape)
         m_theta = np.ones(shape)
@@ -308,7 +325,7 @@ class EvidentialEngine:
 
         Cells no sensor observed are vacuous (m_theta = 1); ``score`` is NaN there
         (no evidence at all), like the other engines. Veto form: ``score``,
-        ``m_present_<cause>`` (and ``m_present_area``), ``m_theta`` (product of the
+        ``m_present_<cause>``, ``m_theta`` (product of the
         causes' ignorance) and ``conflict`` (the largest within a cause).
         """
         context = resolve_context(features, context)

@@ -7,16 +7,18 @@ Two forms (``form``): ``"printed"`` (the paper, below; the default of the
 unsafe), applied per hazard cause by the sensors that resolve it. Every
 feature f has a safety s_f in [0, 1] from its own partition (``[veto]`` in
 ``membership.toml``). A feature of the area (``AREA_FEATURES``: radar relief,
-camera texture) ranks cells: their mean is the base b (Eq. 9 with beta = 1
-per area feature; where a cell has none, the certainty-weighted mean of the
-other features, and the plain mean where nothing is resolved either). Every
-other feature vetoes with the certainty c_f in [0, 1] that its sensor
-resolves its cause (:func:`~landsafe.fusion.certainty.feature_certainty`:
-ground sample spacing against the hazard size, not Table 8's range bins):
-v = min_f [1 - c_f (1 - s_f)], and the score is ``min(b, v)``. An unresolved
-feature (c_f = 0) gives 1 and cannot veto; where nothing is resolved the score
-is the base; a resolved hazard (s_f = 0, c_f = 1) gives 0 whatever the other
-sensors say.
+camera texture) measures its cause at the scale of the area; every other
+feature resolves its cause with the certainty c_f in [0, 1] that its sensor
+sees it (:func:`~landsafe.fusion.certainty.feature_certainty`: ground sample
+spacing against the hazard size, not Table 8's range bins). Per cause c
+(``FEATURE_CAUSE``): the resolving features veto, v_c = min_f [1 - c_f (1 - s_f)];
+the area features' mean a_c speaks only as far as the cause is unresolved,
+C_c = max_f c_f; the cause's safety is S_c = min(v_c, C_c + (1 - C_c) a_c), and
+the score is min_c S_c over the causes with any evidence in the cell. An
+unresolved feature (c_f = 0) gives 1 and cannot veto; a cause seen only at
+area scale is judged by its area features (Eq. 9 with beta = 1 per feature); a
+resolved hazard (s_f = 0, c_f = 1) gives 0 whatever the other sensors say, and
+a resolved clear cause is not dragged down by the area texture of the frame.
 
 Per sensor, the rule tables give a safety score (radar: Table 4, camera: Table 5,
 lidar: Table 6) and a certainty (radar and lidar: Table 7, camera: Table 8); the
@@ -309,39 +311,43 @@ class FuzzyEngine:
         parts = self.partitions(context, features)
         lander = context.get("lander")
         shape = np.shape(next(iter(features.values())))
-        veto = np.ones(shape)
-        area = [np.zeros(shape), np.zeros(shape)]      # sum s, count   (area features)
-        resolved = [np.zeros(shape), np.zeros(shape)]  # sum c s, sum c (the others)
-        plain = [np.zeros(shape), np.zeros(shape)]     # sum s, count   (the others)
         layers: dict = {}
+        by_cause: dict = {}   # cause -> [veto v_c, certainty C_c, area sum, area count, seen]
         for f in self.veto_features(features, context, tier):
             s = self.feature_safety(f, features[f], parts)
             ok = ~np.isnan(s)
             s0 = np.where(ok, s, 0.0)
             layers[f"s_{f}"] = s
+            acc = by_cause.setdefault(FEATURE_CAUSE[f], [np.ones(shape), np.zeros(shape),
+                                                         np.zeros(shape), np.zeros(shape),
+                                                         np.zeros(shape, bool)])
+            acc[4] |= ok
             if f in AREA_FEATURES:
-                area[0] += s0
-                area[1] += ok
+                acc[2] += s0
+                acc[3] += ok
                 continue
             c = np.where(ok, np.broadcast_to(feature_certainty(f, context, lander)
                                              if self.use_certainty else 1.0, shape), 0.0)
-            v = 1.0 - c * (1.0 - s0)
-            veto = np.minimum(veto, v)
-            key = f"veto_{FEATURE_CAUSE[f]}"
-            layers[key] = v if key not in layers else np.minimum(layers[key], v)
             layers[f"c_{f}"] = c
-            resolved[0] += c * s0
-            resolved[1] += c
-            plain[0] += s0
-            plain[1] += ok
+            acc[0] = np.minimum(acc[0], 1.0 - c * (1.0 - s0))
+            acc[1] = np.maximum(acc[1], c)
+        score = np.full(shape, np.nan)
+        veto = np.ones(shape)
+        area = [np.zeros(shape), np.zeros(shape)]
+        for cause, (v, cert, a_sum, a_n, seen) in by_cause.items():
+            with np.errstate(invalid="ignore", divide="ignore"):
+                a = np.where(a_n > 0, a_sum / a_n, 1.0)
+            # the area evidence speaks only as far as the resolving sensors cannot
+            s_c = np.where(seen, np.minimum(v, cert + (1.0 - cert) * a), np.nan)
+            layers[f"veto_{cause}"] = s_c
+            score = np.fmin(score, s_c)
+            veto = np.minimum(veto, v)
+            area[0] += a_sum
+            area[1] += a_n
         with np.errstate(invalid="ignore", divide="ignore"):
-            base = np.where(area[1] > 0, area[0] / area[1],
-                            np.where(resolved[1] > 0, resolved[0] / resolved[1],
-                                     plain[0] / plain[1]))   # 0/0: no feature -> NaN
-        layers["base"] = base
+            layers["base"] = np.where(area[1] > 0, area[0] / area[1], np.nan)
         layers["veto"] = veto
-        score = np.clip(np.minimum(base, veto), 0.0, 1.0)
-        layers["score"] = apply_observed(score, context)
+        layers["score"] = apply_observed(np.clip(score, 0.0, 1.0), context)
         return layers
 
     def assess_layers(self, features: Mapping, context: Mapping | None = None) -> dict:

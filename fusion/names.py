@@ -54,8 +54,10 @@ FUSIONS: tuple[str, ...] = ("min", "max", "avg", "veto", "learned")
 CEILING = "ceiling"
 #: Every per-cell safety score the onboard chain produces, in report order.
 SCORES: tuple[str, ...] = ENGINES + FUSIONS + (CEILING,)
-#: The engines' form per feature set: ``printed`` (Eq. 9 over sensors, Dempster over
-#: sensors, Table 7-8 certainty) reproduces the paper; ``veto`` lets the sensors that
-#: resolve a hazard decide it (:mod:`landsafe.fusion.fuzzy`, ``evidential``).
-DEFAULT_FORM: dict[str, str] = {"paper": "printed", "landsafe": "veto"}
+#: The engines' form per feature set: ``veto`` (the default of both sets) lets the
+#: sensors that resolve a hazard decide it (:mod:`landsafe.fusion.fuzzy`,
+#: ``evidential``); ``printed`` (Eq. 9 over sensors, Dempster over sensors, Table 7-8
+#: certainty) is the paper as printed, an option (``landsafe train --form printed``).
+#: Both sets default to the veto form so that the two sets differ only in features.
+DEFAULT_FORM: dict[str, str] = {"paper": "veto", "landsafe": "veto"}
 FORMS: tuple[str, ...] = ("printed", "veto")

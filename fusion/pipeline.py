@@ -101,12 +101,16 @@ class OnboardPipeline:
 
     # construction ----------------------------------------------------------------------
     @classmethod
-    def default(cls, bayes=None, *, feature_set: str = DEFAULT_FEATURE_SET) -> OnboardPipeline:
-        """Untrained engines of ``feature_set`` in its default form (an empty Bayes unless
-        given one)."""
-        fuzzy = FuzzyEngine(feature_set=feature_set)
+    def default(cls, bayes=None, *, feature_set: str = DEFAULT_FEATURE_SET,
+                form: str | None = None) -> OnboardPipeline:
+        """Untrained engines of ``feature_set`` (an empty Bayes unless given one).
+
+        ``form`` (``"veto"`` or ``"printed"``) picks the fuzzy and evidential
+        forms; None = ``DEFAULT_FORM[feature_set]``.
+        """
+        fuzzy = FuzzyEngine(feature_set=feature_set, form=form)
         return cls(fuzzy=fuzzy, bayes=bayes or TieredBayes(feature_set=feature_set),
-                   evidential=EvidentialEngine(fuzzy=fuzzy), feature_set=feature_set)
+                   evidential=EvidentialEngine(fuzzy=fuzzy, form=form), feature_set=feature_set)
 
     @classmethod
     def from_model(cls, model: Mapping, feature_set: str | None = None) -> OnboardPipeline:

@@ -90,9 +90,12 @@ its true view (:class:`SensorView`) contains the cell's whole footprint reach:
 the disc around the cell's observed ground point (its centre, mapped with
 ``observe`` when given) of radius half the cell diagonal + ``R_f`` (+ the
 largest catalogue rock radius for rocks). ``assessable`` is True where the cell
-is assessable for every cause some active sensor resolves at this altitude,
-and False everywhere when none is resolvable (tier 1: the radar alone resolves
-no footprint-scale cause) or no views are given.
+is assessable for every cause: a cell whose slope no active sensor resolves
+cannot be judged safe whatever else is seen. So tiers 1-2 have no assessable
+cells (the radar's 100-400 m baseline resolves no footprint-scale slope; the
+camera alone sees rocks and craters, ``assessable_rock`` / ``_crater``), and in
+tier 3 the assessable cells are those whose reach the lidar scan and the camera
+both saw; False everywhere when no views are given.
 """
 
 from __future__ import annotations
@@ -666,7 +669,6 @@ def assessable_masks(cx, cy, cell: float, lander: LanderSpec, views: Sequence[Se
     base = 0.5 * math.sqrt(2.0) * cell + 0.5 * lander.footprint_diameter_m
     ang = np.linspace(0.0, 2.0 * np.pi, n_edge, endpoint=False)
     out = {}
-    resolvable = []
     for cause in CAUSES:
         reach = base + (max_rock_radius if cause == "rock" else 0.0)
         ex = cx[..., None] + reach * np.cos(ang)
@@ -683,11 +685,11 @@ def assessable_masks(cx, cy, cell: float, lander: LanderSpec, views: Sequence[Se
             inside = ((depth > 0) & (rows >= 0) & (rows <= v.shape[0])
                       & (cols >= 0) & (cols <= v.shape[1]))
             seen |= inside.all(axis=-1)
-        if able:
-            resolvable.append(cause)
         out[f"assessable_{cause}"] = seen
-    overall = np.ones(cx.shape, dtype=bool) if resolvable else np.zeros(cx.shape, dtype=bool)
-    for cause in resolvable:
+    # every cause must be resolved and seen: a cell whose slope nothing resolves
+    # (tier 2: the radar baseline is 100-400 m) cannot be judged safe, whatever else
+    overall = np.ones(cx.shape, dtype=bool)
+    for cause in CAUSES:
         overall &= out[f"assessable_{cause}"]
     out["assessable"] = overall
     return out

@@ -332,6 +332,13 @@ def _headline_entry(frames, score, tier, label_set, operating_points, bootstrap)
         else math.nan,
         "safe_kept": true_safe_rate(s_all, y_all, threshold=thr) if s_all.size else math.nan,
         "n_unsafe": int((~y_all).sum()), "n_safe": int(y_all.sum())}
+    s_a = concat_or_empty([p[0] for p in apairs])
+    y_a = concat_or_empty([p[1] for p in apairs]).astype(bool)
+    d["assessable"]["operating_point"] = {
+        "threshold": thr,
+        "false_safe_rate": false_safe_rate(s_a, y_a, threshold=thr) if s_a.size else math.nan,
+        "safe_kept": true_safe_rate(s_a, y_a, threshold=thr) if s_a.size else math.nan,
+        "n_unsafe": int((~y_a).sum()), "n_safe": int(y_a.sum())}
     d["site"] = _hazardous_site_success(frames, score, label_set)
     area = [f for f in frames if not f.targets[label_set]["binary"]]
     if area:

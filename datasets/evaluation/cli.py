@@ -23,7 +23,7 @@ from landsafe.datasets.evaluation.assess import assess_sample
 from landsafe.datasets.evaluation.evaluate import evaluate
 from landsafe.datasets.evaluation.report import format_table, load_metrics, write_report
 from landsafe.datasets.evaluation.train import train
-from landsafe.fusion.names import FEATURE_SETS
+from landsafe.fusion.names import FEATURE_SETS, FORMS
 from landsafe.terrain.argtypes import non_negative_int, positive_int
 
 __all__ = ["register"]
@@ -31,7 +31,8 @@ __all__ = ["register"]
 
 def _cmd_train(args) -> int:
     summary = train(args.dataset, args.out, feature_sets=args.feature_sets,
-                    max_cells=args.max_cells, seed=args.seed, progress=not args.quiet)
+                    max_cells=args.max_cells, seed=args.seed, form=args.form,
+                    progress=not args.quiet)
     for line in summary["lines"]:
         print(line)
     print(f"wrote {args.out}")
@@ -84,6 +85,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--feature-sets", nargs="+", choices=tuple(FEATURE_SETS), default=None,
                    metavar="SET", help="train only these feature sets (default: all of "
                    + ", ".join(FEATURE_SETS) + ")")
+    p.add_argument("--form", choices=FORMS, default=None,
+                   help="fuzzy and evidential engine form: veto (default: the sensors that "
+                   "resolve a hazard decide it) or printed (Eq. 9 and Dempster over sensors, "
+                   "Table 7-8 certainty, as in the paper)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 

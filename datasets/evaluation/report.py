@@ -80,14 +80,17 @@ def _score_order(names) -> list[str]:
 
 HEADLINE_HEADER = ["tier", "score", "features", "AUC [95% CI]", "≤ chance", "pooled",
                    "assessable (cov)",
-                   "false-safe @op", "safe kept @op", "site ≥20%", "Spearman"]
+                   "false-safe @op", "safe kept @op", "assessable FS / kept @op", "site ≥20%",
+                   "Spearman"]
 
 HEADLINE_NOTE = ("AUC = mean of within-frame ROC-AUCs (unsafe cells positive; frames with one "
                  "class skipped), [95 % bootstrap interval over test terrains]; pooled = cells "
                  "of all frames together. assessable = the same on cells whose hazards the "
                  "sensors could resolve (cov = share of observed cells assessable). @op = at "
                  "the model's threshold chosen on val for false-safe ≤ 1 % († = no threshold in "
-                 "the model, 0.5 used). site ≥20% = best-scored cell truly safe, frames with ≥ "
+                 "the model, 0.5 used; tier-3 thresholds are chosen on val assessable cells); "
+                 "assessable FS / kept = the same on assessable cells. site ≥20% = "
+                 "best-scored cell truly safe, frames with ≥ "
                  "20 % unsafe area only. Spearman = rank correlation of the score with the "
                  "safe-area fraction (tiers scored on the area label). ≤ chance = the AUC or "
                  "its interval reaches 0.5.")
@@ -117,6 +120,8 @@ def headline_table(metrics: dict, *, label_set: str = "pose"):
                              f"{_num(a.get('auc'))} ({_num(a.get('coverage'), '.0%')})",
                              _num(op.get("false_safe_rate")) + mark,
                              _num(op.get("safe_kept")) + mark,
+                             f"{_num(lookup(a, 'operating_point.false_safe_rate'))} / "
+                             f"{_num(lookup(a, 'operating_point.safe_kept'))}",
                              _num(lookup(d, "site.success"), ".2f")
                              + f" ({lookup(d, 'site.n_frames') or 0})",
                              _num(lookup(d, "area.spearman_safe_fraction"))])

@@ -116,6 +116,12 @@ def _collect(samples, pipeline: OnboardPipeline, bar, description):
     return out
 
 
+def _assessable(fr) -> np.ndarray:
+    """The frame's truth-assessable cells (all cells for labels made before the mask)."""
+    a = getattr(fr["labels"], "assessable", None)
+    return np.ones_like(fr["observed"]) if a is None else np.asarray(a, bool)
+
+
 def _training_rows(frames, names, max_rows, rng):
     """Feature matrix (mapping name -> rows), targets and weights of the observed cells."""
     cols = {n: [] for n in names}
@@ -156,9 +162,9 @@ def _fit_breakpoints(pipeline: OnboardPipeline, tr, lines):
 
 
 def _train_set(name, train_s, val_s, dataset_dir, *, max_cells, seed, target_false_safe, bar,
-               lines):
+               lines, form=None):
     rng = np.random.default_rng(seed)
-    pipeline = OnboardPipeline.default(feature_set=name)
+    pipeline = OnboardPipeline.default(feature_set=name, form=form)
     lines.append(f"feature set {name!r} (fuzzy / evidential form {pipeline.fuzzy.form})")
     tr = _collect(train_s, pipeline, bar, f"{name} train: features")
     va = _collect(val_s, pipeline, bar, f"{name} val: features") if val_s else {}
@@ -221,6 +227,13 @@ def _train_set(name, train_s, val_s, dataset_dir, *, max_cells, seed, target_fal
             scores, _ = pipeline.assess(fr["features"], fr["context"], fr["observed"])
             for e in SCORES:
                 allv[e].append(scores[e][fr["observed"]])
+        # Operating points on the cells whose hazards the sensors resolve (tier 3:
+        # where camera and lidar saw the footprint reach), the cells a lander would
+        # choose among; tiers without assessable cells (1-2) use every observed cell.
+        ass = np.concatenate([_assessable(fr)[fr["observed"]] for fr in frames])
+        op_cells = "assessable" if ass.any() else "observed"
+        if not ass.any():
+            ass = np.ones_like(ass)
         t = str(tier)
         val_report[t], ops[t] = {}, {}
         for e in SCORES:
@@ -230,12 +243,14 @@ def _train_set(name, train_s, val_s, dataset_dir, *, max_cells, seed, target_fal
                 continue
             calibrators.setdefault(e, {})[t] = IsotonicCalibrator().fit(s[ok], y[ok])
             val_report[t][e] = roc_auc(s[ok], y[ok])
-            ops[t][e] = operating_point(s[ok], y[ok], target_false_safe)
+            if (ok & ass).any():
+                ops[t][e] = {**operating_point(s[ok & ass], y[ok & ass], target_false_safe),
+                             "cells": op_cells}
         aucs = ", ".join(f"{e} {v:.3f}" for e, v in val_report[t].items() if math.isfinite(v))
         lines.append(f"  tier {tier}: val ROC-AUC (unsafe positive) {aucs or 'undefined'}")
         kept = ", ".join(f"{e} {o['val_safe_kept']:.0%}" for e, o in ops[t].items())
         lines.append(f"  tier {tier}: safe cells kept at <= {target_false_safe:.0%} false-safe "
-                     f"(val) {kept}")
+                     f"(val, {op_cells} cells) {kept}")
     ev = pipeline.evidential
     return {
         "fuzzy": pipeline.fuzzy.to_dict(),
@@ -255,7 +270,7 @@ def _train_set(name, train_s, val_s, dataset_dir, *, max_cells, seed, target_fal
 
 def train(dataset_dir: str | Path, out: str | Path, *, feature_sets: Sequence[str] | None = None,
           max_cells: int = 200_000, seed: int = 0, target_false_safe: float = TARGET_FALSE_SAFE,
-          progress: bool = True) -> dict:
+          form: str | None = None, progress: bool = True) -> dict:
     """Fit every chosen feature set's pipeline (train split) and its val-side parts.
 
     Parameters
@@ -270,6 +285,9 @@ def train(dataset_dir: str | Path, out: str | Path, *, feature_sets: Sequence[st
         At most this many training rows per tier and set (uniform random subsample).
     target_false_safe : float
         The operating points' false-safe target on val (0.01).
+    form : {"veto", "printed"}, optional
+        Fuzzy and evidential engine form for every set (default: each set's
+        ``DEFAULT_FORM``, the veto form; ``printed`` is the paper as printed).
 
     Returns
     -------
@@ -289,7 +307,8 @@ def train(dataset_dir: str | Path, out: str | Path, *, feature_sets: Sequence[st
     with progress_bar(progress) as bar:
         for n in names:
             sets[n] = _train_set(n, train_s, val_s, dataset_dir, max_cells=max_cells, seed=seed,
-                                 target_false_safe=target_false_safe, bar=bar, lines=lines)
+                                 target_false_safe=target_false_safe, bar=bar, lines=lines,
+                                 form=form)
     model = {
         "schema": MODEL_SCHEMA, "schema_version": MODEL_VERSION,
         "default_feature_set": DEFAULT_FEATURE_SET if DEFAULT_FEATURE_SET in sets else names[0],

@@ -1,7 +1,8 @@
 """The contract every reasoning engine and decision fusion keeps (a check_estimator for landsafe).
 
-A new engine joins by adding one entry to ``SCORERS`` (score name @ feature set:
-the ``paper`` set runs the printed forms, the ``landsafe`` set the veto forms).
+A new engine joins by adding one entry to ``SCORERS`` (score name @ feature set;
+both sets run the default veto forms, and ``@paper@printed`` the paper's printed
+fuzzy and evidential forms).
 Each scorer maps (features, context) to a safety grid; the checks:
 
 * shape of the features, values in [0, 1], finite wherever every feature is present;
@@ -77,10 +78,16 @@ def _scorer(score, fs):
     return lambda f, c: decision_fusion(_singles(fs, f, c), score)
 
 
+_printed_fuzzy = FuzzyEngine(feature_set="paper", form="printed")
+_printed = {"fuzzy": _printed_fuzzy,
+            "evidential": EvidentialEngine(fuzzy=_printed_fuzzy, form="printed")}
 SCORERS = {f"{s}@{fs}": (_scorer(s, fs), fs) for s in SCORES for fs in FEATURES}
+SCORERS.update({f"{e}@paper@printed": (functools.partial(
+    lambda f, c, e: _printed[e].assess(f, c), e=e), "paper") for e in _printed})
 #: Scorers whose rules promise monotonicity, and what they are built from.
 MONOTONE = {
     **{f"{e}@{fs}": SCORERS[f"{e}@{fs}"] for e in ("fuzzy", "evidential") for fs in FEATURES},
+    **{f"{e}@paper@printed": SCORERS[f"{e}@paper@printed"] for e in _printed},
     **{f"{m}@{fs}": (functools.partial(lambda f, c, method, fs: decision_fusion(
         _singles(fs, f, c, ("fuzzy", "evidential")), method), method=m, fs=fs), fs)
        for m in ("min", "max", "avg", "veto") for fs in FEATURES},
@@ -153,8 +160,9 @@ def test_the_contract_covers_every_score_and_feature_set():
     assert {n.split("@")[1] for n in SCORERS} == set(FEATURE_SETS)
     for fs in FEATURE_SETS:
         assert set(_bayes[fs].model(3).features) == set(FEATURE_SETS[fs][3])
-    assert _fuzzy["paper"].form == "printed" and _fuzzy["landsafe"].form == "veto"
-    assert _evidential["paper"].form == "printed" and _evidential["landsafe"].form == "veto"
+    assert _fuzzy["paper"].form == "veto" and _fuzzy["landsafe"].form == "veto"
+    assert _evidential["paper"].form == "veto" and _evidential["landsafe"].form == "veto"
+    assert _printed["fuzzy"].form == "printed" and _printed["evidential"].form == "printed"
 
 
 @pytest.mark.parametrize("fs", sorted(FEATURES))

@@ -96,7 +96,7 @@ def test_from_model_picks_the_feature_set_and_its_form():
     paper = OnboardPipeline.from_model(MODEL, "paper")
     assert default.feature_set == "landsafe" and default.fuzzy.form == "veto"
     assert default.evidential.form == "veto" and default.ceiling is not None
-    assert paper.feature_set == "paper" and paper.fuzzy.form == "printed"
+    assert paper.feature_set == "paper" and paper.fuzzy.form == "veto"
     f, ctx = random_landsafe_features(RNG, (30,)), landsafe_context(RNG, (30,))
     obs = np.ones(30, bool)
     scores, _ = default.assess(f, ctx, obs)
@@ -111,6 +111,8 @@ def test_from_model_picks_the_feature_set_and_its_form():
 def test_default_pipeline_per_feature_set():
     assert OnboardPipeline.default().feature_set == "landsafe"
     p = OnboardPipeline.default(feature_set="paper")
+    assert p.fuzzy.form == "veto" and p.evidential.form == "veto"
+    p = OnboardPipeline.default(feature_set="paper", form="printed")
     assert p.fuzzy.form == "printed" and p.evidential.form == "printed"
 
 

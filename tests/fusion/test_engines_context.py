@@ -19,7 +19,7 @@ def test_observed_mask_blanks_every_engine(rng):
     ctx["observed"] = rng.random(shape) < 0.5
     y = rng.random(500) < 0.5
     bayes = TieredBayes({3: BayesEngine(3).fit(random_features(rng, (500,)), y)})
-    for eng in (FuzzyEngine(), EvidentialEngine(), bayes):
+    for eng in (FuzzyEngine(form="printed"), EvidentialEngine(form="printed"), bayes):
         s = eng.assess(feat, ctx)
         assert s.shape == shape
         assert np.isnan(s[~ctx["observed"]]).all() and np.isfinite(s[ctx["observed"]]).all()
@@ -29,7 +29,7 @@ def test_lander_spec_equals_its_dict_and_aux_layers_equal_top_level(rng):
     shape = (30,)
     feat = random_features(rng, shape)
     ctx = context(rng, shape)
-    eng = FuzzyEngine()
+    eng = FuzzyEngine(form="printed")
     ref = eng.assess(feat, ctx)
     obj = dict(ctx, lander=LanderSpec(**LANDER))
     np.testing.assert_array_equal(eng.assess(feat, obj), ref)
@@ -39,7 +39,7 @@ def test_lander_spec_equals_its_dict_and_aux_layers_equal_top_level(rng):
 
 
 def test_certainty_defaults_and_degradation(rng):
-    eng = FuzzyEngine()
+    eng = FuzzyEngine(form="printed")
     # nothing known: reflectance LIGHT, incidence 0, range DISTANT, no motion; the sun
     # has no default (the camera's certainty needs it), here at 45 deg as a vector
     sun45 = {"direction": [0.0, np.sqrt(0.5), np.sqrt(0.5)]}
@@ -66,7 +66,7 @@ def test_certainty_defaults_and_degradation(rng):
 def test_tier_selects_sensors(rng):
     shape = (20,)
     feat = random_features(rng, shape)          # tier-3 features
-    eng = FuzzyEngine()
+    eng = FuzzyEngine(form="printed")
     t1 = eng.assess_layers(feat, {"tier": 1})
     assert set(t1) == {"s_radar", "beta_radar", "score"}
     np.testing.assert_array_equal(t1["score"], t1["s_radar"])
@@ -93,9 +93,9 @@ def test_featureset_aux_layers_are_used(rng):
                     lidar_intensity=aux["lidar_intensity"],
                     lidar_incidence=aux["incidence_angle"], radar_incidence=aux["incidence_angle"],
                     range={"lidar": aux["range_lidar"], "radar": aux["range_radar"]})
-    for eng in (FuzzyEngine(), EvidentialEngine()):
+    for eng in (FuzzyEngine(form="printed"), EvidentialEngine(form="printed")):
         got = eng.assess(fs, base)
         np.testing.assert_array_equal(got, eng.assess(feat, explicit))
         assert np.isnan(got[~observed]).all()
-    beta = FuzzyEngine().assess_layers(fs, base)["beta_lidar"]
+    beta = FuzzyEngine(form="printed").assess_layers(fs, base)["beta_lidar"]
     assert np.ptp(beta) > 0                       # the per-cell layers were read

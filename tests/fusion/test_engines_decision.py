@@ -51,7 +51,28 @@ def test_equations_and_nan_handling():
         decision_fusion(s, "learned")
 
 
-def test_learned_fusion_weighs_the_informative_engine(rng, tmp_path):
+def _logit(p):
+    p = np.clip(p, 1e-6, 1 - 1e-6)
+    return np.log(p / (1 - p))
+
+
+def test_learned_fusion_matches_logistic_regression_when_no_weight_is_negative(rng):
+    from sklearn.linear_model import LogisticRegression
+
+    n = 3000
+    y = rng.random(n) < 0.6
+    a = np.clip(np.where(y, 0.7, 0.3) + rng.normal(0, 0.15, n), 0, 1)
+    b = np.clip(np.where(y, 0.6, 0.4) + rng.normal(0, 0.2, n), 0, 1)
+    scores = {"fuzzy": a, "bayes": b}
+    model = LearnedFusion(C=0.5).fit(scores, y)
+    lr = LogisticRegression(C=0.5, tol=1e-10, max_iter=1000).fit(
+        np.column_stack([_logit(a), _logit(b)]), y.astype(int))
+    assert (lr.coef_ > 0).all()
+    np.testing.assert_allclose(model.coef_, lr.coef_[0], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(model.intercept_, lr.intercept_[0], rtol=1e-4, atol=1e-5)
+
+
+def test_learned_fusion_weighs_the_informative_engine_and_never_inverts_one(rng, tmp_path):
     n = 4000
     y = rng.random(n) < 0.6
     good = np.clip(np.where(y, 0.75, 0.25) + rng.normal(0, 0.15, n), 0, 1)
@@ -60,7 +81,8 @@ def test_learned_fusion_weighs_the_informative_engine(rng, tmp_path):
     scores = {"fuzzy": good, "bayes": noise, "evidential": inverted}
     model = LearnedFusion().fit(scores, y, provenance={"split": "val"})
     c = dict(zip(model.engines, model.coef_, strict=True))
-    assert c["fuzzy"] > 1.0 and abs(c["bayes"]) < 0.3 and c["evidential"] < -0.5
+    # the anti-correlated engine gets weight 0, not a negative one
+    assert c["fuzzy"] > 1.0 and 0 <= c["bayes"] < 0.3 and c["evidential"] == 0.0
     p = decision_fusion(scores, "learned", model=model)
     acc_learned = np.mean((p > 0.5) == y)
     acc_avg = np.mean((decision_fusion(scores, "avg") > 0.5) == y)
@@ -69,10 +91,7 @@ def test_learned_fusion_weighs_the_informative_engine(rng, tmp_path):
     np.testing.assert_array_equal(again.predict(scores), p)
     # NaN score = its term dropped; no score at all = NaN
     part = dict(scores, bayes=np.full(n, np.nan))
-    z = model.intercept_ + c["fuzzy"] * np.log(good.clip(1e-6, 1 - 1e-6) /
-                                                (1 - good.clip(1e-6, 1 - 1e-6)))
-    z += c["evidential"] * np.log(inverted.clip(1e-6, 1 - 1e-6) /
-                                  (1 - inverted.clip(1e-6, 1 - 1e-6)))
+    z = model.intercept_ + c["fuzzy"] * _logit(good) + c["evidential"] * _logit(inverted)
     np.testing.assert_allclose(model.predict(part), 1 / (1 + np.exp(-z)), atol=1e-12)
     empty = {k: np.full(3, np.nan) for k in scores}
     assert np.isnan(model.predict(empty)).all()

@@ -83,8 +83,8 @@ def test_printed_eq15_ignores_the_direction_of_the_evidence():
     shape = (2,)
     feats = {"height": np.zeros(shape), "radar_slope": np.array([0.0, 1.0])}  # FLAT, STEEP
     ctx = {"tier": 1}
-    betp = EvidentialEngine(use_certainty=False).assess_layers(feats, ctx)
-    eq15 = EvidentialEngine(use_certainty=False, score="eq15").assess(feats, ctx)
+    betp = EvidentialEngine(form="printed", use_certainty=False).assess_layers(feats, ctx)
+    eq15 = EvidentialEngine(form="printed", use_certainty=False, score="eq15").assess(feats, ctx)
     r = 0.8                               # radar base reliability (evidential.toml)
     np.testing.assert_allclose(betp["m_safe"], [r, 0.0])
     np.testing.assert_allclose(betp["m_unsafe"], [0.0, r])
@@ -97,7 +97,7 @@ def test_engine_layers_and_missing_sensors(rng):
     shape = (40,)
     feat = random_features(rng, shape, nan_frac=0.1)
     ctx = context(rng, shape)
-    eng = EvidentialEngine()
+    eng = EvidentialEngine(form="printed")
     lay = eng.assess_layers(feat, ctx)
     total = lay["m_safe"] + lay["m_unsafe"] + lay["m_theta"]
     np.testing.assert_allclose(total, 1.0, atol=1e-12)
@@ -119,7 +119,7 @@ def test_engine_layers_and_missing_sensors(rng):
 def test_evidential_scores_in_unit_interval(seed, score):
     rng = np.random.default_rng(seed)
     feat = random_features(rng, (8,), nan_frac=0.2)
-    s = EvidentialEngine(score=score).assess(feat, context(rng, (8,)))
+    s = EvidentialEngine(form="printed", score=score).assess(feat, context(rng, (8,)))
     assert np.all((s[np.isfinite(s)] >= 0) & (s[np.isfinite(s)] <= 1))
 
 
@@ -129,7 +129,7 @@ def test_evidential_score_monotone_in_slope_and_roughness(name, scale):
     rng = np.random.default_rng(11)
     f = random_features(rng, (20_000,))
     ctx = context(rng, (20_000,))
-    eng = EvidentialEngine()
+    eng = EvidentialEngine(form="printed")
     base = eng.assess(f, ctx)
     g = dict(f)
     g[name] = f[name] + scale * rng.random(20_000)

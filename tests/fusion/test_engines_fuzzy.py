@@ -52,7 +52,7 @@ def test_fuzzy_engine_equals_simpful(rng, tnorm):
     shape = (N_ORACLE,)
     feat = random_features(rng, shape)
     ctx = context(rng, shape)
-    eng = FuzzyEngine(tnorm=tnorm)
+    eng = FuzzyEngine(form="printed", tnorm=tnorm)
     layers = eng.assess_layers(feat, ctx)
     systems = {t: oracles.simpful_system(t, tnorm=tnorm, lander=LANDER)
                for t in ("table4", "table5", "table6", "table7", "table8")}
@@ -75,7 +75,7 @@ def test_centroid_equals_scikit_fuzzy(rng):
     shape = (25,)
     feat = random_features(rng, shape)
     ctx = context(rng, shape)
-    layers = FuzzyEngine(tnorm="min", defuzz="centroid").assess_layers(feat, ctx)
+    layers = FuzzyEngine(form="printed", tnorm="min", defuzz="centroid").assess_layers(feat, ctx)
     sims = {t: oracles.skfuzzy_system(t, lander=LANDER)
             for t in ("table4", "table5", "table6", "table7")}
     for i in range(shape[0]):
@@ -94,7 +94,7 @@ def test_printed_rules_variant_equals_simpful_printed(rng):
     shape = (20,)
     ctx = context(rng, shape)
     ctx["meta"] = dict(META, angular_rate=[0.0, 0.0, 0.004])  # SMALL motion
-    eng = FuzzyEngine(tnorm="min", rules="printed")
+    eng = FuzzyEngine(form="printed", tnorm="min", rules="printed")
     sysm = oracles.simpful_system("table8", variant="printed", lander=LANDER)
     beta = eng.sensor_certainty("camera", ctx)
     for i in range(shape[0]):
@@ -102,7 +102,7 @@ def test_printed_rules_variant_equals_simpful_printed(rng):
         assert beta[i] == pytest.approx(oracles.simpful_eval(sysm, inp), abs=1e-6)
     # as printed, SMALL angular motion lowers the camera certainty (row 1);
     # as reinterpreted it is the good case
-    good = FuzzyEngine(tnorm="min").sensor_certainty("camera", ctx)
+    good = FuzzyEngine(form="printed", tnorm="min").sensor_certainty("camera", ctx)
     assert np.all(good > beta)
 
 
@@ -131,8 +131,9 @@ def test_hazard_present_is_hunsafe_whatever_roughness():
     rough = np.linspace(0.0, 0.05, 200)
     feat = {"rocks": np.ones_like(rough), "camera_roughness": rough}
     ctx = {"tier": 3}
-    assert np.all(FuzzyEngine().sensor_score("camera", feat, ctx) == 0.0)
-    cen = FuzzyEngine(tnorm="min", defuzz="centroid").sensor_score("camera", feat, ctx)
+    assert np.all(FuzzyEngine(form="printed").sensor_score("camera", feat, ctx) == 0.0)
+    cen = FuzzyEngine(form="printed", tnorm="min", defuzz="centroid").sensor_score(
+        "camera", feat, ctx)
     sim = oracles.skfuzzy_system("table5")
     only_hunsafe = oracles.skfuzzy_eval(sim, {"hazard": 1.0, "camera_roughness": 0.0})
     np.testing.assert_allclose(cen, only_hunsafe, atol=1e-9)
@@ -141,8 +142,10 @@ def test_hazard_present_is_hunsafe_whatever_roughness():
 def test_lander_limits_scale_the_slope_breakpoints():
     slope = np.full((1,), math.radians(12.0))
     feat = {"height": np.zeros(1), "radar_slope": slope}
-    strict = FuzzyEngine().assess(feat, {"tier": 1, "lander": {"max_slope_deg": 12.0}})
-    lenient = FuzzyEngine().assess(feat, {"tier": 1, "lander": {"max_slope_deg": 30.0}})
+    strict = FuzzyEngine(form="printed").assess(
+        feat, {"tier": 1, "lander": {"max_slope_deg": 12.0}})
+    lenient = FuzzyEngine(form="printed").assess(
+        feat, {"tier": 1, "lander": {"max_slope_deg": 30.0}})
     assert strict[0] == 0.0          # at the limit: fully STEEP -> HUNSAFE
     assert lenient[0] == 1.0         # 40 % of the limit, EVEN: fully FLAT -> HSAFE
 
@@ -151,7 +154,7 @@ def test_eq9_excludes_sensors_without_data(rng):
     shape = (30,)
     feat = random_features(rng, shape)
     ctx = context(rng, shape)
-    eng = FuzzyEngine()
+    eng = FuzzyEngine(form="printed")
     full = eng.assess_layers(feat, ctx)
     feat["lidar_slope"][:10] = np.nan                 # lidar missing in 10 cells
     for k in ("height", "radar_slope", "rocks", "camera_roughness", "lidar_roughness",
@@ -176,7 +179,7 @@ def test_eq9_excludes_sensors_without_data(rng):
 
 def test_camera_quantile_breakpoints_round_trip(rng, tmp_path):
     train = rng.lognormal(-7.0, 1.0, 5000)
-    eng = FuzzyEngine().fit_camera_breakpoints(train, provenance={"split": "train"})
+    eng = FuzzyEngine(form="printed").fit_camera_breakpoints(train, provenance={"split": "train"})
     assert eng.camera_mode == "quantile"
     np.testing.assert_allclose(eng.camera_points, np.quantile(
         train, [0.30, 0.45, 0.60, 0.72, 0.84, 0.93]))
@@ -193,12 +196,12 @@ def test_camera_quantile_breakpoints_round_trip(rng, tmp_path):
     with pytest.raises(ConfigError, match="schema"):
         FuzzyEngine.load(tmp_path / "bad.json")
     with pytest.raises(ConfigError, match="fit_camera_breakpoints"):
-        FuzzyEngine(camera_mode="quantile").assess(feat, ctx)
+        FuzzyEngine(form="printed", camera_mode="quantile").assess(feat, ctx)
 
 
 # ---------------------------------------------------------------- properties
 
-_engines = {(t, d): FuzzyEngine(tnorm=t, defuzz=d) for t in ("min", "product")
+_engines = {(t, d): FuzzyEngine(form="printed", tnorm=t, defuzz=d) for t in ("min", "product")
             for d in ("weighted", "centroid")}
 finite = st.floats(allow_nan=False, allow_infinity=False)
 
@@ -231,7 +234,7 @@ def test_more_slope_or_roughness_never_raises_the_score(cell, name, delta):
     f = _cell(*cell)
     g = {k: v.copy() for k, v in f.items()}
     g[name] += delta * (0.04 if name == "camera_roughness" else 1.0)
-    eng = FuzzyEngine()                     # the default: product t-norm, weighted centres
+    eng = FuzzyEngine(form="printed")  # default t-norm product, weighted centres
     ctx = {"tier": 3, "lander": LANDER, "meta": META}
     lf, lg = eng.assess_layers(f, ctx), eng.assess_layers(g, ctx)
     assert lg["score"][0] <= lf["score"][0] + 1e-12
@@ -248,7 +251,7 @@ def test_monotone_on_a_dense_sweep(name, scale):
     f = random_features(rng, (20_000,))
     f["rocks"] = np.where(rng.random(20_000) < 0.5, f["rocks"], rng.random(20_000))
     ctx = {"tier": 3, "lander": LANDER, "meta": META}
-    eng = FuzzyEngine()
+    eng = FuzzyEngine(form="printed")
     base = eng.assess_layers(f, ctx)
     for step in (0.25, 0.5, 1.0, 2.0):
         g = dict(f)
@@ -265,8 +268,8 @@ def test_min_tnorm_breaks_monotonicity():
     f = {"lidar_roughness": np.array([0.455, 0.455]),
          "lidar_slope": np.array([0.0909, 0.1259])}   # fully FLAT -> 60 % FLAT, 40 % SLOPED
     ctx = {"tier": 3, "lander": LANDER}
-    s_min = FuzzyEngine(tnorm="min").sensor_score("lidar", f, ctx)
-    s_prod = FuzzyEngine(tnorm="product").sensor_score("lidar", f, ctx)
+    s_min = FuzzyEngine(form="printed", tnorm="min").sensor_score("lidar", f, ctx)
+    s_prod = FuzzyEngine(form="printed", tnorm="product").sensor_score("lidar", f, ctx)
     rocky, rough = 0.775, 0.225
     assert s_min[0] == pytest.approx(rough * 2 / 3, abs=1e-9)
     assert s_min[1] == pytest.approx(rough / (rocky + 2 * rough), abs=1e-9)

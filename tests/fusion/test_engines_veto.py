@@ -129,26 +129,31 @@ def test_certainty_falls_back_to_the_altimeter_spacing():
 
 @pytest.mark.parametrize("score", ["pl", "betp"])
 def test_evidential_veto_matches_hand_worked_masses(score):
-    """Camera reliability 0.7, certainty 0.5: the rock frame gets m(present) = 0.35;
-    three LOW texture features give [0.6 x 0.7, 0] each on the area frame."""
+    """Camera reliability 0.7, certainty 0.5: the rock feature gives m(present) = 0.35 on
+    the rock frame; the three LOW texture features (rock evidence at area scale) give
+    m(absent) = 0.6 each, discounted by 0.7 x (1 - 0.5), on the same frame; Dempster."""
     ev = EvidentialEngine(fuzzy=_fuzzy, score=score)
     f = {"rock_height": np.array([ROCK]), "texture_gradient": np.zeros(1),
          "texture_spread": np.zeros(1), "shadow_fraction": np.zeros(1)}
     got = ev.assess(f, _ctx(1, camera=0.4))
-    r = 0.7
-    mp_rock = r * 0.5
-    theta_area = (1.0 - 0.6 * r) ** 3          # Dempster on one frame, no conflict
-    if score == "pl":
-        want = (1.0 - mp_rock) * 1.0
-    else:
-        want = (0.5 * (1.0 - mp_rock)) * ((1.0 - theta_area) + 0.5 * theta_area)
+    r, c = 0.7, 0.5
+    rock = (0.0, r * c, 1.0 - r * c)                       # (absent, present, theta)
+    theta_tex = (1.0 - 0.6 * r * (1.0 - c)) ** 3           # three texture masses, no conflict
+    tex = (1.0 - theta_tex, 0.0, theta_tex)
+    k = tex[0] * rock[1]                                   # conflict absent x present
+    m_absent = tex[0] * rock[2] / (1.0 - k)
+    m_present = rock[1] * tex[2] / (1.0 - k)
+    m_theta = rock[2] * tex[2] / (1.0 - k)
+    want = 1.0 - m_present if score == "pl" else m_absent + 0.5 * m_theta
     np.testing.assert_allclose(got, [want], rtol=1e-12)
 
 
-def test_paper_set_keeps_the_printed_forms():
+def test_both_sets_default_to_the_veto_form_and_the_printed_form_stays_an_option():
     fz = FuzzyEngine()
-    assert fz.feature_set == "paper" and fz.form == "printed"
-    assert EvidentialEngine(fuzzy=fz).score == "betp"
+    assert fz.feature_set == "paper" and fz.form == "veto"
+    assert EvidentialEngine(fuzzy=fz).score == "pl"
+    printed = FuzzyEngine(form="printed")
+    assert EvidentialEngine(fuzzy=printed, form="printed").score == "betp"
     assert EvidentialEngine(fuzzy=_fuzzy).score == "pl"
 
 

@@ -103,15 +103,23 @@ def test_assessable_where_the_camera_saw_the_whole_reach():
     np.testing.assert_array_equal(gt.assessable_crater, inside(base))
     np.testing.assert_array_equal(gt.assessable_rock, inside(rock_reach))
     assert inside(base).sum() > inside(rock_reach).sum() > 0
-    # the camera senses neither slope nor roughness: overall = rock and crater
+    # the camera senses neither slope nor roughness, so no cell is assessable overall
+    # (its slope is judged by nothing): the tier-2 situation
     assert not gt.assessable_slope.any() and not gt.assessable_roughness.any()
-    np.testing.assert_array_equal(gt.assessable, inside(rock_reach))
-    # a coarse camera (spacing > hazard size / 2) resolves no rock: only craters count
+    assert not gt.assessable.any()
+    # a coarse camera (spacing > hazard size / 2) resolves no rock, craters still
     coarse = _camera(pose, shape=(64, 64))
     gc = ground_truth(terrain, grid, LANDER, views=[coarse])
     assert coarse.spacing_m > 0.5 and not gc.assessable_rock.any()
-    np.testing.assert_array_equal(gc.assessable, gc.assessable_crater)
-    assert gc.assessable.any()
+    assert gc.assessable_crater.any() and not gc.assessable.any()
+    # with the lidar scan as well, overall = where both saw every cause's reach
+    meta = {"lidar": {"fov_deg": 66.0, "scan_fov_deg": 7.2, "shape": [100, 100]}}
+    both = ground_truth(terrain, grid, LANDER, views=[cam, *sensor_views(pose, H, ["lidar"],
+                                                                         meta)])
+    assert both.assessable.any()
+    np.testing.assert_array_equal(both.assessable, both.assessable_slope
+                                  & both.assessable_roughness & both.assessable_rock
+                                  & both.assessable_crater)
 
 
 def test_lidar_view_and_tier1_radar():
