@@ -16,6 +16,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from landsafe.datasets.evaluation.metrics import (
+    MIN_CLASS_CELLS,
     brier_score,
     eligible_sites,
     expected_calibration_error,
@@ -263,9 +264,10 @@ def operating_threshold(operating_points: Mapping | None, tier, score: str):
     return FALLBACK_THRESHOLD, "fallback", {}
 
 
-def _frame_auc_summary(pairs, terrains, *, bootstrap: Mapping | None) -> dict:
+def _frame_auc_summary(pairs, terrains, *, bootstrap: Mapping | None,
+                       min_class_cells: int = MIN_CLASS_CELLS) -> dict:
     """Mean of within-frame AUCs (undefined frames skipped and counted), pooled AUC, CI."""
-    aucs = within_frame_aucs(pairs)
+    aucs = within_frame_aucs(pairs, min_class_cells=min_class_cells)
     ok = np.isfinite(aucs)
     d = {"auc": float(aucs[ok].mean()) if ok.any() else math.nan,
          "n_frames": int(ok.sum()), "n_frames_undefined": int((~ok).sum())}
@@ -309,10 +311,10 @@ def _headline_entry(frames, score, tier, label_set, operating_points, bootstrap)
     d["assessable"] = {**_frame_auc_summary(apairs, terrains, bootstrap=bootstrap),
                        "coverage": n_ass / n_obs if n_obs else math.nan}
     d["by_cause"] = {}
-    for c in CAUSES:
-        cd = _frame_auc_summary(cpairs[c], terrains, bootstrap=None)
+    for c in CAUSES:  # causes are rare per frame: every frame with both classes counts
+        cd = _frame_auc_summary(cpairs[c], terrains, bootstrap=None, min_class_cells=1)
         cd["n_cells"] = int(sum(int((~y).sum()) for _, y in cpairs[c]))
-        ca = _frame_auc_summary(capairs[c], terrains, bootstrap=None)
+        ca = _frame_auc_summary(capairs[c], terrains, bootstrap=None, min_class_cells=1)
         cd["auc_assessable"], cd["auc_assessable_pooled"] = ca["auc"], ca["auc_pooled"]
         d["by_cause"][c] = cd
     bins: dict = {}

@@ -30,6 +30,7 @@ from scipy import ndimage
 
 __all__ = [
     "FALSE_SAFE_THRESHOLD",
+    "MIN_CLASS_CELLS",
     "MODERATE_BAND",
     "observed_cells",
     "undefined_reason",
@@ -414,8 +415,15 @@ def score_metrics(scores, safe, *, n_bins: int = 10, recall: float = 0.99) -> di
     return out
 
 
-def within_frame_aucs(frames) -> np.ndarray:
-    """ROC-AUC of each frame on its own (unsafe positive); nan where a frame has one class.
+#: A frame counts in the within-frame mean only with at least this many cells of each
+#: class: an AUC from one or two unsafe cells is 0, 0.5 or 1 by chance (its standard
+#: error with n unsafe cells is about 0.3 / sqrt(n)), and would swamp the mean.
+MIN_CLASS_CELLS = 10
+
+
+def within_frame_aucs(frames, *, min_class_cells: int = MIN_CLASS_CELLS) -> np.ndarray:
+    """ROC-AUC of each frame on its own (unsafe positive); nan where a frame has too few
+    cells of either class (fewer than ``min_class_cells``; one class at all with 1).
 
     Parameters
     ----------
@@ -425,11 +433,16 @@ def within_frame_aucs(frames) -> np.ndarray:
     Returns
     -------
     (n_frames,) float
-        The headline is the mean of the finite values (frames without both classes
-        are skipped and counted by the caller).
+        The headline is the mean of the finite values (frames skipped are counted by
+        the caller).
     """
-    return np.array([roc_auc(s, y) if undefined_reason(y) is None else math.nan
-                     for s, y in frames], dtype=float)
+    out = []
+    for s, y in frames:
+        y = np.asarray(y, bool)
+        n_unsafe, n_safe = int((~y).sum()), int(y.sum())
+        ok = undefined_reason(y) is None and min(n_unsafe, n_safe) >= max(min_class_cells, 1)
+        out.append(roc_auc(s, y) if ok else math.nan)
+    return np.array(out, dtype=float)
 
 
 def terrain_bootstrap_ci(values, groups, *, n_boot: int = 2000, level: float = 0.95,

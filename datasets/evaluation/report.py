@@ -83,8 +83,9 @@ HEADLINE_HEADER = ["tier", "score", "features", "AUC [95% CI]", "≤ chance", "p
                    "false-safe @op", "safe kept @op", "assessable FS / kept @op", "site ≥20%",
                    "Spearman"]
 
-HEADLINE_NOTE = ("AUC = mean of within-frame ROC-AUCs (unsafe cells positive; frames with one "
-                 "class skipped), [95 % bootstrap interval over test terrains]; pooled = cells "
+HEADLINE_NOTE = ("AUC = mean of within-frame ROC-AUCs (unsafe cells positive; frames with "
+                 "fewer than 10 cells of either class skipped), [95 % bootstrap interval "
+                 "over test terrains]; pooled = cells "
                  "of all frames together. assessable = the same on cells whose hazards the "
                  "sensors could resolve (cov = share of observed cells assessable). @op = at "
                  "the model's threshold chosen on val for false-safe ≤ 1 % († = no threshold in "

@@ -53,10 +53,14 @@ def test_within_frame_mean_auc_matches_sklearn_per_frame(rng):
     # one frame with a single class: skipped and counted, not a crash
     one = np.ones((12, 12), bool)
     frames.append(_frame("t0f9", "t0", 3, {"fuzzy": rng.random((12, 12))}, one))
+    # and one with 3 unsafe cells (< MIN_CLASS_CELLS): its AUC is noise, skipped too
+    few = one.copy()
+    few.ravel()[:3] = False
+    frames.append(_frame("t1f9", "t1", 3, {"fuzzy": rng.random((12, 12))}, few))
     h = headline(frames)["3"]["fuzzy"]
-    truth = [roc_auc_score(~f.safe.ravel(), 1 - f.scores["fuzzy"].ravel()) for f in frames[:-1]]
+    truth = [roc_auc_score(~f.safe.ravel(), 1 - f.scores["fuzzy"].ravel()) for f in frames[:-2]]
     assert h["auc"] == pytest.approx(np.mean(truth), abs=1e-12)
-    assert h["n_frames"] == len(truth) and h["n_frames_undefined"] == 1
+    assert h["n_frames"] == len(truth) and h["n_frames_undefined"] == 2
     pooled_s = np.concatenate([f.scores["fuzzy"].ravel() for f in frames])
     pooled_y = np.concatenate([f.safe.ravel() for f in frames])
     assert h["auc_pooled"] == pytest.approx(roc_auc_score(~pooled_y, 1 - pooled_s), abs=1e-12)
@@ -177,14 +181,14 @@ def test_site_success_only_on_frames_with_enough_unsafe_area():
 def test_per_cause_and_assessable_auc(rng):
     shape = (8, 8)
     safe = np.ones(shape, bool)
-    safe[0, :4] = False  # rock cells: scored low (found)
+    safe[:2, :6] = False  # rock cells: scored low (found)
     safe[7, :4] = False  # slope cells: scored high (missed)
     rock = np.zeros(shape, bool)
-    rock[0, :4] = True
+    rock[:2, :6] = True
     slope = np.zeros(shape, bool)
     slope[7, :4] = True
     s = np.full(shape, 0.6) + rng.uniform(0, 0.1, shape)
-    s[0, :4] = 0.1
+    s[:2, :6] = 0.1
     s[7, :4] = 0.95
     assessable = np.ones(shape, bool)
     assessable[7, :] = False  # the slope row is not assessable
@@ -193,7 +197,7 @@ def test_per_cause_and_assessable_auc(rng):
     f = _frame("x", "t0", 3, {"fuzzy": s}, safe, causes=causes, assessable=assessable)
     h = headline([f])["3"]["fuzzy"]
     assert h["by_cause"]["rock"]["auc"] == 1.0 and h["by_cause"]["slope"]["auc"] == 0.0
-    assert h["by_cause"]["rock"]["n_cells"] == 4
+    assert h["by_cause"]["rock"]["n_cells"] == 12
     assert math.isnan(h["by_cause"]["crater"]["auc"])
     assert h["by_cause"]["crater"]["n_frames_undefined"] == 1
     assert h["assessable"]["auc"] == 1.0
