@@ -196,11 +196,12 @@ def test_per_cause_and_assessable_auc(rng):
               "crater": np.zeros(shape, bool)}
     f = _frame("x", "t0", 3, {"fuzzy": s}, safe, causes=causes, assessable=assessable)
     h = headline([f])["3"]["fuzzy"]
-    assert h["by_cause"]["rock"]["auc"] == 1.0 and h["by_cause"]["slope"]["auc"] == 0.0
+    assert h["by_cause"]["rock"]["auc"] == pytest.approx(1.0)
+    assert h["by_cause"]["slope"]["auc"] == pytest.approx(0.0)
     assert h["by_cause"]["rock"]["n_cells"] == 12
     assert math.isnan(h["by_cause"]["crater"]["auc"])
     assert h["by_cause"]["crater"]["n_frames_undefined"] == 1
-    assert h["assessable"]["auc"] == 1.0
+    assert h["assessable"]["auc"] == pytest.approx(1.0)
     assert h["assessable"]["coverage"] == pytest.approx(56 / 64)
     truth = roc_auc_score(~safe.ravel(), 1 - s.ravel())
     assert h["auc"] == pytest.approx(truth)
