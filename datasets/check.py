@@ -6,7 +6,7 @@ manifest's checksum and every file matches it (none missing, none extra);
 channels, shapes and dtypes recorded in ``meta.json["layers"]``; in each file
 with a validity channel, float channels hold NaN only where it is 0 (and the
 primary channel is NaN exactly there); float channels of files without one
-hold no NaN; labels are on the ``(ny, nx)`` grid of the sample. Across the
+hold no NaN; labels (both sets) are on the ``(ny, nx)`` grid of the sample. Across the
 dataset: no sample twice, no terrain in two splits, every terrain's
 catalogue present, no sample folder missing from the manifest.
 """
@@ -112,11 +112,13 @@ def check_sample(root: Path, line: dict) -> list[str]:
     for stem, schema in sorted(layers.items()):
         problems += _check_layer(folder, stem, schema)
     grid = meta.get("grid", {})
-    if "labels" in layers:
-        for c, info in layers["labels"]["channels"].items():
+    for stem in ("labels", "labels_terrain"):  # both label sets are on the sample's grid
+        if stem not in layers:
+            continue
+        for c, info in layers[stem]["channels"].items():
             if info["shape"] != [grid.get("ny"), grid.get("nx")]:
-                problems.append(f"{folder / 'labels.exr'}: {c} shape {info['shape']} is not the "
-                                f"grid's (ny, nx) = ({grid.get('ny')}, {grid.get('nx')})")
+                problems.append(f"{folder / (stem + '.exr')}: {c} shape {info['shape']} is not "
+                                f"the grid's (ny, nx) = ({grid.get('ny')}, {grid.get('nx')})")
     sensors = meta.get("onboard", {}).get("sensors", {})
     for stem, primary in _PRIMARY.items():
         want = sensors.get(stem, {}).get("shape")

@@ -69,3 +69,37 @@ def test_the_sample_stores_both_label_sets_and_the_reader_reads_them(tmp_path):
     assert s.labels.fraction_se.max() == 0 and s.labels.unsafe_fraction.max() > 0
     assert s.meta["summary"]["safe_fraction"] == round(float(labels.safe.mean()), 6)
     assert s.meta["summary"]["unsafe_area"] == round(float(labels.unsafe_fraction.mean()), 6)
+
+
+def test_check_reads_both_label_sets_against_the_grid(tmp_path):
+    import hashlib
+    import json
+
+    from landsafe.datasets.check import check_sample
+    from landsafe.datasets.writer import _sums_text
+
+    terrain, true, meta = _frame()
+    grid = SafetyGrid(-8.0, -8.0, 1.0, 16, 16)
+    labels, fixed = frame_labels(terrain, grid, LanderSpec(), meta, true, H)
+    recipe = recipe_from_mapping({"name": "labels", "seed": 1,
+                                  "splits": {"train": 1, "val": 0, "test": 0},
+                                  "descent": {"altitudes_m": [H]}, "grid": {"cells": 16}})
+    task = plan_samples(recipe)[0]
+    obs = SimpleNamespace(camera=np.zeros((4, 4), np.float32), meta=meta, truth={})
+    data = assemble_sample(task, recipe, observation=obs, labels=labels,
+                           labels_terrain=fixed, grid=grid.to_dict(), extra_meta={})
+    folder = tmp_path / "samples" / "train" / task.sample_id
+    commit_sample(folder.parent, task.sample_id, encode_sample(data))
+    def line():  # the manifest line, signed like the writer signs it
+        files = {p.name: p.read_bytes() for p in folder.iterdir() if p.name != "SHA256SUMS"}
+        (folder / "SHA256SUMS").write_text(_sums_text(files))
+        return {"sample": task.sample_id, "path": f"samples/train/{task.sample_id}",
+                "sha256": hashlib.sha256((folder / "SHA256SUMS").read_bytes()).hexdigest()}
+
+    assert [p for p in check_sample(tmp_path, line()) if "is not the grid's" in p] == []
+    m = json.loads((folder / "meta.json").read_text())
+    m["grid"]["ny"] = 8  # the stored label sets no longer match the grid
+    (folder / "meta.json").write_text(json.dumps(m))
+    problems = check_sample(tmp_path, line())
+    assert any("labels_terrain.exr" in p and "is not the grid's" in p for p in problems)
+    assert any("labels.exr" in p and "is not the grid's" in p for p in problems)
