@@ -90,6 +90,8 @@ def detect_rocks(
     rock_model: str = "flat",
     keep_crater_shadows: bool = False,
     background_block: int = 32,
+    min_height_width_ratio: float = 0.2,
+    max_height_width_ratio: float = 1.0,
 ) -> list[Rock]:
     """Detect rocks from their cast shadows and estimate their heights.
 
@@ -122,6 +124,21 @@ def detect_rocks(
         Keep shadows that pair with a highlight (crater walls).
     background_block : int
         Tile side of the background estimate, pixels.
+    min_height_width_ratio : float
+        Smallest ``height / width`` of a kept rock (the height its shadow's
+        length implies over the shadow's width across the sun).  Rocks are
+        compact (a half-buried boulder stands 0.3-0.5 of its diameter; the
+        terminator makes the measured height read somewhat low): a wide, short
+        shadow is the self-shadow of a terrain ridge or hummock under a low
+        sun, whose "height" would otherwise read as a rock's (its length grows
+        with the relief, its width with the ridge's extent across the sun).
+        0 keeps every shadow.
+    max_height_width_ratio : float
+        Heights are capped at this multiple of the width (``width × gsd``):
+        even a whole sphere resting on the ground stands no taller than it is
+        wide.  Taller readings come from short dark specks under a high sun
+        (the ``tan(elevation)`` factor turns a 3 px speck, often the rock's own
+        shaded facet, into metres).  ``inf``: no cap.
 
     Returns
     -------
@@ -190,6 +207,9 @@ def detect_rocks(
         if length < min_length_px:
             continue
         height = length * gsd * tan_el / model
+        if length * tan_el / model < min_height_width_ratio * width:
+            continue  # too flat for a rock: a terrain (ridge) shadow
+        height = min(height, max_height_width_ratio * width * gsd)  # no taller than wide
         # The rock sits on the sun side of where the shadow begins: take the lines that
         # run through it (dark length >= 80 % of the longest), their lateral centre and
         # their median start, and step back half the rock's width toward the sun.
