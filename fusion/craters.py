@@ -298,6 +298,8 @@ def detect_craters(
     min_axis_ratio: float = 0.5,
     background_block: int | None = None,
     min_rim_curvature: float = 0.5,
+    min_shadow_fill: float = 0.48,
+    min_shadow_span: float = 0.6,
 ) -> list[Crater]:
     """Detect craters in a camera image by shadow-highlight pairing.
 
@@ -329,6 +331,17 @@ def detect_craters(
         (about 1); a rock's shadow, wrapped around the lit rock, curves the
         other way.  Without this test a rock's shadow and the lit face of the
         next rock down-sun pair like a small crater.
+    min_shadow_fill : float
+        Smallest share of its bounding box (along × across the sun) that the
+        paired shadow fills.  A bowl's shadow is one solid crescent between the
+        rim arc and the shadow's curved edge on the floor (fills about 0.5-0.65);
+        on rough terrain under a low sun the self-shadows of many small facets
+        merge into ragged, branching regions (0.25-0.45) that pair with the
+        next lit slope like a crater.
+    min_shadow_span : float
+        Smallest width of the shadow across the sun over the fitted diameter:
+        a bowl's shadow spans its rim chord (0.85-1.05), while a small shadow
+        paired with a large lit slope fits an ellipse far wider than the shadow.
 
     Returns
     -------
@@ -351,6 +364,8 @@ def detect_craters(
     for s, hl, score in pair_shadows_with_highlights(shadows, highs):
         if not sun_side_curvature(s, u_dir) >= min_rim_curvature:  # NaN fails too
             continue
+        if len(s.rows) < min_shadow_fill * s.width * s.length:
+            continue  # ragged: merged facet shadows of rough terrain, not a crater's crescent
         rows = np.concatenate([s.rows, hl.rows])
         cols = np.concatenate([s.cols, hl.cols])
         pts = _hull_outline(rows, cols)
@@ -369,6 +384,8 @@ def detect_craters(
             th = th + 0.5 * np.pi
         if b / a < min_axis_ratio or 2 * np.sqrt(a * b) < min_diameter_px:
             continue
+        if s.width < min_shadow_span * 2 * np.sqrt(a * b):
+            continue  # the shadow does not span the crater: a lit slope's ellipse
         if 2 * a > max_d * 1.5:
             continue
         th = float((th + 0.5 * np.pi) % np.pi - 0.5 * np.pi)
