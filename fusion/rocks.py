@@ -134,11 +134,12 @@ def detect_rocks(
         with the relief, its width with the ridge's extent across the sun).
         0 keeps every shadow.
     max_height_width_ratio : float
-        Heights are capped at this multiple of the width (``width × gsd``):
-        even a whole sphere resting on the ground stands no taller than it is
-        wide.  Taller readings come from short dark specks under a high sun
-        (the ``tan(elevation)`` factor turns a 3 px speck, often the rock's own
-        shaded facet, into metres).  ``inf``: no cap.
+        A dark run no longer than the shadow is wide may be the rock's own
+        shaded side rather than its cast shadow (under a high sun the cast
+        shadow hides behind the body, and ``tan(elevation)`` turns a 3 px speck
+        into metres): its height is capped at this multiple of the width
+        (``width × gsd``; a sphere on the ground stands as tall as it is wide).
+        ``inf``: no cap.
 
     Returns
     -------
@@ -209,7 +210,8 @@ def detect_rocks(
         height = length * gsd * tan_el / model
         if length * tan_el / model < min_height_width_ratio * width:
             continue  # too flat for a rock: a terrain (ridge) shadow
-        height = min(height, max_height_width_ratio * width * gsd)  # no taller than wide
+        if length < width:  # maybe the rock's shaded side: no taller than it is wide
+            height = min(height, max_height_width_ratio * width * gsd)
         # The rock sits on the sun side of where the shadow begins: take the lines that
         # run through it (dark length >= 80 % of the longest), their lateral centre and
         # their median start, and step back half the rock's width toward the sun.
