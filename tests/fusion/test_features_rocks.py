@@ -91,3 +91,41 @@ def test_rock_map_margin_widens_each_disk():
     assert b == pytest.approx(np.pi * 4**2, rel=0.1)  # radius 2 + 2
     assert m[20, 27] and not m[20, 29]
     assert np.array_equal(rock_map(rocks, (80, 80), margin_px=0.0), rock_map(rocks, (80, 80)))
+
+
+def test_terrain_ridge_self_shadow_under_low_sun_is_not_a_rock():
+    """A low ridge across the sun casts a wide, short shadow that reads as 0.6 m.
+
+    Rough terrain under a low sun (landsafe issue 11): the shadow's length
+    implies a 0.6 m "rock" but it is ~5 m wide, far flatter than any rock
+    (height / width ~0.12 < 0.2).  The box rock next to it is still found.
+    """
+    def make(shape, f):
+        yy, xx = np.mgrid[0 : shape[0], 0 : shape[1]] * (GSD / f)
+        z = 0.6 * np.exp(-0.5 * (((xx - 8.0) / 0.6) ** 2 + ((yy - 12.0) / 1.5) ** 2))
+        box_rock(z, 120 * f, 180 * f, 4 * f, 0.8)
+        return shade(z, GSD / f, 0.0, 20.0)
+
+    img = supersampled(make, (N, N), 4) + np.random.default_rng(2).normal(0, 0.01, (N, N))
+    el = np.radians(20.0)
+    ridge = [q for q in detect_rocks(img, 0.0, el, GSD, min_height_width_ratio=0.0)
+             if abs(q.col - 90) < 15]
+    assert ridge and ridge[0].height > 0.5  # the mechanism: without the test it is "tall"
+    assert ridge[0].width_px > 30
+    rocks = detect_rocks(img, 0.0, el, GSD)
+    assert not any(abs(q.col - 90) < 15 and q.height > 0.5 for q in rocks)
+    real = [q for q in rocks if np.hypot(q.row - 120, q.col - 180) < 6]
+    assert len(real) == 1 and real[0].height == pytest.approx(0.8, rel=0.15)
+
+
+def test_short_dark_speck_under_high_sun_is_capped_at_its_width():
+    """Under a high sun ``tan(elevation)`` makes metres of a few dark pixels; a dark run
+    no longer than it is wide is capped at the width (a sphere stands as tall as wide)."""
+    img = np.ones((N, N))
+    img[100:106, 100:103] = 0.05  # 3 px along the anti-sun (-col) axis, 6 px across it
+    el = np.radians(75.0)
+    raw = detect_rocks(img, 0.0, el, GSD, max_height_width_ratio=np.inf)
+    capped = detect_rocks(img, 0.0, el, GSD)
+    assert len(raw) == len(capped) == 1
+    assert raw[0].height > 1.0  # ~3 px * 0.1 m * tan(75 deg)
+    assert capped[0].height <= capped[0].width_px * GSD + 1e-9
