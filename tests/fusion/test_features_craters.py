@@ -119,3 +119,32 @@ def test_rock_field_is_not_a_crater_field():
         assert len(detect_craters(img, *sun, gsd)) <= 1
         total_without += len(detect_craters(img, *sun, gsd, min_rim_curvature=-np.inf))
     assert total_without >= 6  # the curvature test is what removes them
+
+
+def _fbm(seed, n, hurst=0.66, std_m=0.5):
+    """Fractional Brownian surface (spectral synthesis), height std ``std_m``."""
+    rng = np.random.default_rng(seed)
+    k2 = np.fft.fftfreq(n)[:, None] ** 2 + np.fft.fftfreq(n)[None, :] ** 2
+    k2[0, 0] = 1.0
+    spec = (rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))) * k2 ** (-(hurst + 1) / 2)
+    spec[0, 0] = 0.0
+    z = np.real(np.fft.ifft2(spec))
+    return z * (std_m / z.std())
+
+
+def test_rough_low_sun_terrain_gives_few_craters_and_keeps_the_real_one():
+    """Rough fBm terrain under a 21 deg sun (landsafe issue 11): the self-shadows of
+    its facets merge into ragged regions that pair with the next lit slope like
+    craters.  A crater's shadow is one solid crescent spanning its rim; the ragged
+    ones are dropped, the real 12 m bowl is still found."""
+    n, gsd, az, el = 256, 0.25, 30.0, 21.0
+    z = _fbm(2, n)
+    bowl_crater(z, gsd, 128, 128, 12.0)
+    img = shade(z, gsd, az, el) + np.random.default_rng(1).normal(0, 0.01, (n, n))
+    args = (img, np.radians(az), np.radians(el), gsd)
+    old = detect_craters(*args, min_shadow_fill=0.0, min_shadow_span=0.0)
+    new = detect_craters(*args)
+    assert len(old) >= 15  # the mechanism: without the shape tests it fires everywhere
+    assert len(new) <= 4
+    hit = [c for c in new if np.hypot(c.row - 128, c.col - 128) < 8]
+    assert len(hit) == 1 and hit[0].diameter_m == pytest.approx(12.0, rel=0.15)
