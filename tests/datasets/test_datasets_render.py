@@ -105,8 +105,11 @@ def test_reload_gives_the_rendered_arrays(built, recipe):
     gp = ground_truth(terrain, s.grid, lander, observe=observe)
     np.testing.assert_array_equal(gp.safe, s.labels.safe)
     np.testing.assert_array_equal(gp.unsafe_fraction, s.labels.unsafe_fraction)
-    # tier 3 at 300 m: the 64-pixel camera (0.82 m pixels) resolves craters, not 1 m rocks
-    assert s.labels.assessable_crater.any() and not s.labels.assessable_rock.any()
+    # tier 3 at 300 m: the 64-pixel camera (0.82 m pixels) resolves craters, not 1 m rocks;
+    # the lidar scan (0.38 m spacing) resolves rocks, but only in its narrower 7.2 deg view
+    lidar_only = s.labels.assessable_rock & ~s.labels.assessable_crater
+    assert s.labels.assessable_crater.sum() > s.labels.assessable_rock.sum() > 0
+    assert not lidar_only.any()
 
 
 def test_same_seed_same_bytes_in_a_worker_process(built, recipe, tmp_path):
