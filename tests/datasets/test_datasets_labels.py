@@ -47,7 +47,8 @@ def test_frame_labels_are_pose_consistent_and_terrain_fixed():
                                   & labels.assessable_roughness)
 
 
-def test_the_sample_stores_both_label_sets_and_the_reader_reads_them(tmp_path):
+def _sample_data():
+    """One tier-3 sample with both label sets: (task, data, labels, labels_terrain)."""
     terrain, true, meta = _frame()
     grid = SafetyGrid(-8.0, -8.0, 1.0, 16, 16)
     labels, fixed = frame_labels(terrain, grid, LanderSpec(), meta, true, H)
@@ -58,6 +59,11 @@ def test_the_sample_stores_both_label_sets_and_the_reader_reads_them(tmp_path):
     obs = SimpleNamespace(camera=np.zeros((4, 4), np.float32), meta=meta, truth={})
     data = assemble_sample(task, recipe, observation=obs, labels=labels,
                            labels_terrain=fixed, grid=grid.to_dict(), extra_meta={})
+    return task, data, labels, fixed
+
+
+def test_the_sample_stores_both_label_sets_and_the_reader_reads_them(tmp_path):
+    _, data, labels, fixed = _sample_data()
     commit_sample(tmp_path, "s0", encode_sample(data))
     s = open_sample(tmp_path / "s0")
     for stored, made in ((s.labels, labels), (s.labels_terrain, fixed)):
@@ -78,16 +84,7 @@ def test_check_reads_both_label_sets_against_the_grid(tmp_path):
     from landsafe.datasets.check import check_sample
     from landsafe.datasets.writer import _sums_text
 
-    terrain, true, meta = _frame()
-    grid = SafetyGrid(-8.0, -8.0, 1.0, 16, 16)
-    labels, fixed = frame_labels(terrain, grid, LanderSpec(), meta, true, H)
-    recipe = recipe_from_mapping({"name": "labels", "seed": 1,
-                                  "splits": {"train": 1, "val": 0, "test": 0},
-                                  "descent": {"altitudes_m": [H]}, "grid": {"cells": 16}})
-    task = plan_samples(recipe)[0]
-    obs = SimpleNamespace(camera=np.zeros((4, 4), np.float32), meta=meta, truth={})
-    data = assemble_sample(task, recipe, observation=obs, labels=labels,
-                           labels_terrain=fixed, grid=grid.to_dict(), extra_meta={})
+    task, data, _, _ = _sample_data()
     folder = tmp_path / "samples" / "train" / task.sample_id
     commit_sample(folder.parent, task.sample_id, encode_sample(data))
     def line():  # the manifest line, signed like the writer signs it
