@@ -57,7 +57,11 @@ from landsafe.datasets.evaluation.figure_set import (
     terrain_of,
 )
 from landsafe.datasets.evaluation.figures import figure_headline
-from landsafe.datasets.evaluation.metrics import IsotonicCalibrator, footprint_margin_cells
+from landsafe.datasets.evaluation.metrics import (
+    MIN_CLASS_CELLS,
+    IsotonicCalibrator,
+    footprint_margin_cells,
+)
 from landsafe.datasets.evaluation.results import (
     LABEL_SETS,
     frame_result,
@@ -283,9 +287,12 @@ def _summary_lines(metrics: dict) -> list[str]:
             if not n:
                 lines.append(f"[{name}] tier {t}: no test frames")
                 continue
-            aucs = ", ".join(f"{e} {d['auc']:.3f}" for e, d in (h.get(t) or {}).items()
+            by = h.get(t) or {}
+            aucs = ", ".join(f"{e} {d['auc']:.3f}" for e, d in by.items()
                              if isinstance(d.get("auc"), float) and math.isfinite(d["auc"]))
-            lines.append(f"[{name}] tier {t}: {n} frames; mean within-frame ROC-AUC "
+            used = max((d.get("n_frames", 0) for d in by.values()), default=0)
+            lines.append(f"[{name}] tier {t}: {n} frames ({used} with >= {MIN_CLASS_CELLS} "
+                         f"cells of each class); mean within-frame ROC-AUC "
                          f"{aucs or 'undefined'}")
     tm = metrics.get("timings", {})
     if tm:
