@@ -14,7 +14,9 @@ spacing against the hazard size, not Table 8's range bins). Per cause c
 (``FEATURE_CAUSE``): the resolving features veto, v_c = min_f [1 - c_f (1 - s_f)];
 the area features' mean a_c speaks only as far as the cause is unresolved,
 C_c = max_f c_f; the cause's safety is S_c = min(v_c, C_c + (1 - C_c) a_c), and
-the score is min_c S_c over the causes with any evidence in the cell. An
+the score is the engine's t-norm of the S_c over the causes with any evidence in
+the cell ("safe iff every cause is absent": the product by default, min_c S_c
+with ``tnorm="min"``). An
 unresolved feature (c_f = 0) gives 1 and cannot veto; a cause seen only at
 area scale is judged by its area features (Eq. 9 with beta = 1 per feature); a
 resolved hazard (s_f = 0, c_f = 1) gives 0 whatever the other sensors say, and
@@ -340,7 +342,13 @@ class FuzzyEngine:
             # the area evidence speaks only as far as the resolving sensors cannot
             s_c = np.where(seen, np.minimum(v, cert + (1.0 - cert) * a), np.nan)
             layers[f"veto_{cause}"] = s_c
-            score = np.fmin(score, s_c)
+            # "safe iff every cause is absent": the engine's t-norm over the causes
+            # (product by default, as the rule tables use; min with tnorm="min")
+            if self.tnorm == "min":
+                score = np.fmin(score, s_c)
+            else:
+                score = np.where(np.isnan(score), s_c, np.where(np.isnan(s_c), score,
+                                                                 score * s_c))
             veto = np.minimum(veto, v)
             area[0] += a_sum
             area[1] += a_n

@@ -191,3 +191,19 @@ def test_the_pipeline_asks_for_its_feature_set(monkeypatch):
     for fs in ("paper", "landsafe"):
         assert P.OnboardPipeline.default(feature_set=fs).extract(None, {}, None) == "features"
         assert seen["feature_set"] == fs
+
+
+def test_fuzzy_veto_combines_the_causes_with_its_t_norm():
+    """Safe iff every cause is absent: the product of the per-cause safeties by default,
+    their minimum with tnorm="min"; two half-marginal causes score lower than either."""
+    n = 200
+    f = random_landsafe_features(RNG, (n,))
+    ctx = _ctx(n, camera=0.1)
+    for tnorm, combine in (("product", np.prod), ("min", np.min)):
+        layers = FuzzyEngine(feature_set="landsafe", tnorm=tnorm).assess_layers(f, ctx)
+        causes = np.stack([layers[k] for k in layers if k.startswith("veto_")])
+        want = np.clip(combine(causes, axis=0), 0.0, 1.0)
+        np.testing.assert_allclose(layers["score"], want, rtol=1e-12, err_msg=tnorm)
+    prod = FuzzyEngine(feature_set="landsafe").assess(f, ctx)
+    low = FuzzyEngine(feature_set="landsafe", tnorm="min").assess(f, ctx)
+    assert np.all(prod <= low + 1e-12) and np.any(prod < low - 1e-3)
