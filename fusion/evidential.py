@@ -49,7 +49,14 @@ from landsafe.fusion.certainty import (
 )
 from landsafe.fusion.fuzzy import FuzzyEngine, _sensor_features
 from landsafe.fusion.membership import DATA_DIR
-from landsafe.fusion.names import DEFAULT_FORM, FEATURE_CAUSE, FEATURE_SENSOR, FORMS, SENSORS
+from landsafe.fusion.names import (
+    DEFAULT_FORM,
+    FEATURE_CAUSE,
+    FEATURE_SENSOR,
+    FORMS,
+    SENSORS,
+    check_printed_form,
+)
 from landsafe.terrain.config import ConfigError, LandsafeError
 
 __all__ = ["EvidentialEngine", "dempster_combine", "discount", "VACUOUS"]
@@ -235,6 +242,7 @@ class EvidentialEngine:
         self.form = DEFAULT_FORM[self.fuzzy.feature_set] if form is None else form
         if self.form not in FORMS:
             raise ConfigError(f"form: {self.form!r} is not allowed; expected one of {FORMS}")
+        check_printed_form(self.form, self.fuzzy.feature_set)
         allowed = ("betp", "eq15") if self.form == "printed" else ("pl", "betp")
         score = allowed[0] if score is None else score
         if score not in allowed:

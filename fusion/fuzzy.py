@@ -61,6 +61,7 @@ from landsafe.fusion.names import (
     FEATURE_SETS,
     FORMS,
     check_feature_set,
+    check_printed_form,
 )
 from landsafe.fusion.rules import NORMS, load_rule_tables
 from landsafe.terrain.config import ConfigError
@@ -166,6 +167,7 @@ class FuzzyEngine:
         self.form = DEFAULT_FORM[self.feature_set] if form is None else form
         if self.form not in FORMS:
             raise ConfigError(f"form: {self.form!r} is not allowed; expected one of {FORMS}")
+        check_printed_form(self.form, self.feature_set)
         self.tier_points = {str(t): {v: [float(x) for x in p] for v, p in d.items()}
                             for t, d in (tier_points or {}).items()}
         self.provenance: dict = {}

@@ -8,6 +8,7 @@ engine and fusion names are onboard knowledge and are defined here.
 
 from __future__ import annotations
 
+from landsafe.terrain.config import ConfigError
 from landsafe.terrain.tables import (
     ALL_FEATURES,
     DEFAULT_FEATURE_SET,
@@ -24,6 +25,8 @@ from landsafe.terrain.tables import (
 )
 
 __all__ = [
+    "PRINTED_FORM_SETS",
+    "check_printed_form",
     "ALL_FEATURES",
     "CEILING",
     "DEFAULT_FEATURE_SET",
@@ -61,3 +64,12 @@ SCORES: tuple[str, ...] = ENGINES + FUSIONS + (CEILING,)
 #: Both sets default to the veto form so that the two sets differ only in features.
 DEFAULT_FORM: dict[str, str] = {"paper": "veto", "landsafe": "veto"}
 FORMS: tuple[str, ...] = ("printed", "veto")
+#: The feature sets whose features the printed rule tables (Tables 4-8) read.
+PRINTED_FORM_SETS: tuple[str, ...] = ("paper",)
+
+
+def check_printed_form(form: str, feature_set: str) -> None:
+    """A ConfigError unless ``form`` can run on ``feature_set`` (printed: Table 3 only)."""
+    if form == "printed" and feature_set not in PRINTED_FORM_SETS:
+        raise ConfigError(f"form 'printed' reads the features of Tables 4-8 (Table 3); "
+                          f"feature set {feature_set!r} has no printed form (use 'veto')")

@@ -88,7 +88,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--form", choices=FORMS, default=None,
                    help="fuzzy and evidential engine form: veto (default: the sensors that "
                    "resolve a hazard decide it) or printed (Eq. 9 and Dempster over sensors, "
-                   "Table 7-8 certainty, as in the paper)")
+                   "Table 7-8 certainty, as in the paper; the paper feature set only, the others "
+                   "keep the veto form)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 

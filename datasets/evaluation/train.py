@@ -40,6 +40,7 @@ from landsafe.fusion.names import (
     DEFAULT_FEATURE_SET,
     ENGINES,
     FEATURE_SETS,
+    PRINTED_FORM_SETS,
     SCORES,
     check_feature_set,
 )
@@ -164,6 +165,8 @@ def _fit_breakpoints(pipeline: OnboardPipeline, tr, lines):
 def _train_set(name, train_s, val_s, dataset_dir, *, max_cells, seed, target_false_safe, bar,
                lines, form=None):
     rng = np.random.default_rng(seed)
+    if form == "printed" and name not in PRINTED_FORM_SETS:
+        form = None  # the printed tables read Table 3: this set keeps its default form
     pipeline = OnboardPipeline.default(feature_set=name, form=form)
     lines.append(f"feature set {name!r} (fuzzy / evidential form {pipeline.fuzzy.form})")
     tr = _collect(train_s, pipeline, bar, f"{name} train: features")
@@ -286,8 +289,10 @@ def train(dataset_dir: str | Path, out: str | Path, *, feature_sets: Sequence[st
     target_false_safe : float
         The operating points' false-safe target on val (0.01).
     form : {"veto", "printed"}, optional
-        Fuzzy and evidential engine form for every set (default: each set's
-        ``DEFAULT_FORM``, the veto form; ``printed`` is the paper as printed).
+        Fuzzy and evidential engine form (default: each set's ``DEFAULT_FORM``,
+        the veto form; ``printed`` is the paper as printed and applies to the
+        sets whose features the printed tables read, ``PRINTED_FORM_SETS``: the
+        ``paper`` set; the others keep their default).
 
     Returns
     -------

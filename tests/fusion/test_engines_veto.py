@@ -207,3 +207,13 @@ def test_fuzzy_veto_combines_the_causes_with_its_t_norm():
     prod = FuzzyEngine(feature_set="landsafe").assess(f, ctx)
     low = FuzzyEngine(feature_set="landsafe", tnorm="min").assess(f, ctx)
     assert np.all(prod <= low + 1e-12) and np.any(prod < low - 1e-3)
+
+
+def test_the_printed_form_runs_on_table_3_features_only():
+    from landsafe.terrain.config import ConfigError
+
+    with pytest.raises(ConfigError, match="no printed form"):
+        FuzzyEngine(feature_set="landsafe", form="printed")
+    with pytest.raises(ConfigError, match="no printed form"):
+        EvidentialEngine(fuzzy=_fuzzy, form="printed")
+    assert FuzzyEngine(feature_set="paper", form="printed").form == "printed"
