@@ -47,7 +47,10 @@ def assess_sample(sample_dir: str | Path, model_path: str | Path, *, top: int = 
                                                         zip(bands, (9, 9, 8, 8), strict=True)))
     margin = footprint_margin_cells(lander.footprint_diameter_m, g.cell)
     elig = eligible_sites(out.observed, margin)
-    key = "learned" if np.isfinite(out.scores["learned"]).any() else "avg"
+    # the veto fusion: the default decision of the veto engines (a hazard a resolving
+    # sensor saw caps the cell); the learned stacking can be near-constant where its
+    # validation split was lopsided
+    key = "veto"
     s = np.where(elig, out.scores[key], -np.inf)
     order = np.argsort(-s, axis=None, kind="stable")[:top]
     cx, cy = g.centers()

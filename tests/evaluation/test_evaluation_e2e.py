@@ -143,7 +143,20 @@ def test_assess_one_sample(run, capsys):
                   if ".partial" not in p.parts).parent
     assert main(["assess", str(sample), "--model", str(run["model"])]) == 0
     out = capsys.readouterr().out
-    assert "safest cells" in out and "evidential" in out
+    assert "safest cells by veto fusion" in out and "evidential" in out
+    # the cells listed are the top veto scores among the cells a footprint margin inside
+    from landsafe.datasets.evaluation.assess import assess_sample
+    from landsafe.datasets.evaluation.metrics import eligible_sites, footprint_margin_cells
+    from landsafe.datasets.reader import open_sample
+
+    res = assess_sample(sample, run["model"])
+    o = res["output"]
+    margin = footprint_margin_cells(open_sample(sample).lander.footprint_diameter_m,
+                                    o.features.grid.cell)
+    s = np.where(eligible_sites(o.observed, margin), o.scores["veto"], -np.inf).ravel()
+    s = s[np.isfinite(s)]
+    top = np.sort(s)[::-1][:len(res["safest"])]
+    np.testing.assert_allclose([c["veto"] for c in res["safest"]], top)
 
 
 def test_model_json_and_bad_model(run, tmp_path, capsys):
