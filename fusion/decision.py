@@ -24,7 +24,8 @@ from landsafe.fusion._modelio import check_schema, read_model, write_model
 from landsafe.fusion.names import ENGINES
 from landsafe.terrain.config import ConfigError, LandsafeError
 
-__all__ = ["DEFAULT_WEIGHTS", "ENGINES", "HUNSAFE_CALL", "LearnedFusion", "decision_fusion"]
+__all__ = ["DEFAULT_WEIGHTS", "ENGINES", "HUNSAFE_CALL", "LearnedFusion", "decision_fusion",
+           "fuse_scores"]
 
 #: An engine score below this calls the cell highly unsafe (the veto fusion's switch).
 HUNSAFE_CALL = 1.0 / 6.0
@@ -94,6 +95,25 @@ def decision_fusion(scores: Mapping, method: str = "avg", weights: Mapping | Non
         raise ConfigError(f"method: {method!r} is not allowed; expected 'min', 'max', 'avg', "
                           "'veto' or 'learned'")
     return np.where(anyp, out, np.nan)
+
+
+def fuse_scores(single: Mapping, *, weights: Mapping | None = None,
+                learned: LearnedFusion | None = None) -> dict:
+    """Every decision fusion of ``FUSIONS`` over the engines' scores ``single``.
+
+    ``min`` (Eq. 16), ``max`` (Eq. 17), ``avg`` (Eq. 18 with ``weights``), ``veto``
+    (with ``weights``) and ``learned`` (the stacking ``learned``; without one a copy
+    of ``avg``). The frame pipeline (:meth:`OnboardPipeline.fuse
+    <landsafe.fusion.pipeline.OnboardPipeline.fuse>`) and the world-fixed map
+    (:mod:`landsafe.fusion.temporal`) both fuse through here.
+    """
+    out = {"min": decision_fusion(single, "min"),                        # Eq. 16
+           "max": decision_fusion(single, "max")}                        # Eq. 17
+    out["avg"] = decision_fusion(single, "avg", weights)                 # Eq. 18
+    out["veto"] = decision_fusion(single, "veto", weights)
+    out["learned"] = (decision_fusion(single, "learned", model=learned) if learned
+                      is not None else out["avg"].copy())
+    return out
 
 
 def _logit(p):

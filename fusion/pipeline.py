@@ -24,7 +24,7 @@ import numpy as np
 
 from landsafe.fusion.bayes import TieredBayes
 from landsafe.fusion.ceiling import CeilingEngine
-from landsafe.fusion.decision import LearnedFusion, decision_fusion
+from landsafe.fusion.decision import LearnedFusion, fuse_scores
 from landsafe.fusion.evidential import EvidentialEngine
 from landsafe.fusion.features import FeatureSet, extract_features
 from landsafe.fusion.fuzzy import FuzzyEngine
@@ -180,14 +180,7 @@ class OnboardPipeline:
         layers["m_theta"] = np.asarray(el["m_theta"], float)
         layers["conflict"] = np.asarray(el["conflict"], float)
         t = time.perf_counter()
-        single = {e: scores[e] for e in ENGINES}
-        scores["min"] = decision_fusion(single, "min")                      # Eq. 16
-        scores["max"] = decision_fusion(single, "max")                      # Eq. 17
-        scores["avg"] = decision_fusion(single, "avg", self.weights)        # Eq. 18
-        scores["veto"] = decision_fusion(single, "veto", self.weights)
-        model = self.learned.get(tier)
-        scores["learned"] = (decision_fusion(single, "learned", model=model) if model
-                             is not None else scores["avg"].copy())
+        scores.update(self.fuse({e: scores[e] for e in ENGINES}, tier))
         timings["decision_fusion"] = time.perf_counter() - t
         t = time.perf_counter()
         scores["ceiling"] = np.full(observed.shape, np.nan)
@@ -195,6 +188,19 @@ class OnboardPipeline:
             scores["ceiling"] = self.ceiling.predict_safety(features, tier)
         timings["ceiling"] = time.perf_counter() - t
         return {k: masked(v) for k, v in scores.items()}, layers
+
+    def fuse(self, single_scores: Mapping, tier: int) -> dict:
+        """The decision fusions (``FUSIONS``) of the engines' scores, for ``tier``.
+
+        ``single_scores`` maps each engine of ``ENGINES`` to a ``(ny, nx)`` grid
+        (NaN: no assessment). Eqs. 16-18, veto with the pipeline's ``weights`` and
+        the learned stacking of ``tier`` (``avg`` without one); see
+        :func:`~landsafe.fusion.decision.fuse_scores`. The world-fixed map
+        (:class:`~landsafe.fusion.temporal.SafetyMap`) fuses its accumulated
+        engine maps through the same call.
+        """
+        return fuse_scores(single_scores, weights=self.weights,
+                           learned=self.learned.get(int(tier)))
 
     def sensor_scores(self, features: Mapping, context: Mapping) -> dict:
         """The evidential score from each active sensor alone (for sensor agreement)."""
