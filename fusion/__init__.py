@@ -34,6 +34,11 @@ _EXPORTS = {
     "PipelineOutput": "landsafe.fusion.pipeline",
     "load_model": "landsafe.fusion.model",
     "FeatureSet": "landsafe.fusion.features",
+    # closed-loop landing: the world-fixed map and site selection
+    "SafetyMap": "landsafe.fusion.temporal",
+    "Site": "landsafe.fusion.guidance",
+    "select_site": "landsafe.fusion.guidance",
+    "site_safety": "landsafe.fusion.guidance",
 }
 
 __all__ = sorted(_EXPORTS)
