@@ -36,8 +36,9 @@ decayed it would drift an old hazard toward "unknown", and Pl(safe) toward 1).
 
 **Multi-resolution.** Every frame grid has a power-of-two cell and ``x0, y0``
 multiples of it (:func:`~landsafe.terrain.grid.frame_grid`), so the grids of all
-tiers nest on one global lattice. Evidence is stored per level (cell size), densely
-over the bounding box seen at that level. A query on a lattice grid
+tiers nest on one global lattice. Evidence is stored per level (cell size),
+sparsely in 64 x 64-cell tiles of the lattice (memory grows with the area seen,
+not with the span between frames). A query on a lattice grid
 (:meth:`SafetyMap.scores`) combines, per cell and engine, the evidence of the
 query's level, of every coarser level's cell containing it (coarse evidence is
 kept when finer tiers see the cell) and of every finer level pooled
@@ -81,6 +82,8 @@ _NEUTRAL = {"seen": False, "t_fuzzy": np.nan, "w_fuzzy": 0.0, "ws_fuzzy": 0.0,
             "t_evidential": np.nan, "m_safe": 0.0, "m_unsafe": 0.0, "m_theta": 1.0}
 _STATE = {"fuzzy": ("w_fuzzy", "ws_fuzzy"), "bayes": ("l_bayes",), CEILING: ("l_ceiling",),
           "evidential": ("m_safe", "m_unsafe", "m_theta")}
+#: Side of the square tiles a level is stored in (lattice cells; a power of two).
+TILE = 64
 
 
 def check_lattice(grid: SafetyGrid) -> tuple[int, int]:
@@ -181,42 +184,82 @@ def _combine(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     return comb
 
 
+def _neutral(shape) -> dict:
+    return {k: np.full(shape, v, dtype=bool if k == "seen" else float)
+            for k, v in _NEUTRAL.items()}
+
+
+def _blocks(v: np.ndarray, r: int) -> np.ndarray:
+    """``(ny r, nx r)`` -> ``(ny, nx, r r)``: the r x r sub-cells of each block."""
+    ny, nx = v.shape[0] // r, v.shape[1] // r
+    return v.reshape(ny, r, nx, r).transpose(0, 2, 1, 3).reshape(ny, nx, r * r)
+
+
 class _Level:
-    """Evidence at one cell size, dense over the lattice box ``[gx0, gx0+nx) x [gy0, gy0+ny)``."""
+    """Evidence at one cell size, stored sparsely in ``TILE x TILE`` tiles of the lattice.
 
-    def __init__(self, cell: float, gx0: int, gy0: int, nx: int, ny: int):
-        self.cell, self.gx0, self.gy0 = float(cell), int(gx0), int(gy0)
-        self.arrays = {k: np.full((ny, nx), v, dtype=bool if k == "seen" else float)
-                       for k, v in _NEUTRAL.items()}
+    Tile ``(ty, tx)`` holds lattice cells ``[tx T, tx T + T) x [ty T, ty T + T)``.
+    """
 
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.arrays["seen"].shape
+    def __init__(self, cell: float):
+        self.cell = float(cell)
+        self.tiles: dict[tuple[int, int], dict] = {}
+
+    def _overlapping(self, gx0: int, gy0: int, nx: int, ny: int):
+        t = TILE
+        ty = range(gy0 // t, (gy0 + ny - 1) // t + 1)
+        tx = range(gx0 // t, (gx0 + nx - 1) // t + 1)
+        if len(ty) * len(tx) <= len(self.tiles):
+            keys = ((a, b) for a in ty for b in tx if (a, b) in self.tiles)
+        else:
+            keys = (k for k in self.tiles if k[0] in ty and k[1] in tx)
+        for key in keys:
+            y_lo, x_lo = max(gy0, key[0] * t), max(gx0, key[1] * t)
+            y_hi, x_hi = min(gy0 + ny, key[0] * t + t), min(gx0 + nx, key[1] * t + t)
+            yield key, (slice(y_lo - key[0] * t, y_hi - key[0] * t),
+                        slice(x_lo - key[1] * t, x_hi - key[1] * t)), \
+                (slice(y_lo - gy0, y_hi - gy0), slice(x_lo - gx0, x_hi - gx0))
 
     def window(self, gx0: int, gy0: int, nx: int, ny: int) -> dict:
-        """Copies of the arrays over a lattice box (neutral outside what was stored)."""
-        out = {k: np.full((ny, nx), v, dtype=bool if k == "seen" else float)
-               for k, v in _NEUTRAL.items()}
-        h, w = self.shape
-        x_lo, x_hi = max(gx0, self.gx0), min(gx0 + nx, self.gx0 + w)
-        y_lo, y_hi = max(gy0, self.gy0), min(gy0 + ny, self.gy0 + h)
-        if x_lo < x_hi and y_lo < y_hi:
-            src = (slice(y_lo - self.gy0, y_hi - self.gy0), slice(x_lo - self.gx0, x_hi - self.gx0))
-            dst = (slice(y_lo - gy0, y_hi - gy0), slice(x_lo - gx0, x_hi - gx0))
+        """Copies of the state over a lattice box (neutral where nothing is stored)."""
+        out = _neutral((ny, nx))
+        for key, src, dst in self._overlapping(gx0, gy0, nx, ny):
+            tile = self.tiles[key]
             for k in out:
-                out[k][dst] = self.arrays[k][src]
+                out[k][dst] = tile[k][src]
         return out
 
-    def cover(self, gx0: int, gy0: int, nx: int, ny: int) -> tuple[slice, slice]:
-        """Grow the stored box to hold a lattice box; its slices into the arrays."""
-        h, w = self.shape
-        x_lo, y_lo = min(gx0, self.gx0), min(gy0, self.gy0)
-        x_hi, y_hi = max(gx0 + nx, self.gx0 + w), max(gy0 + ny, self.gy0 + h)
-        if (x_lo, y_lo, x_hi, y_hi) != (self.gx0, self.gy0, self.gx0 + w, self.gy0 + h):
-            self.arrays = self.window(x_lo, y_lo, x_hi - x_lo, y_hi - y_lo)
-            self.gx0, self.gy0 = x_lo, y_lo
-        return (slice(gy0 - self.gy0, gy0 - self.gy0 + ny),
-                slice(gx0 - self.gx0, gx0 - self.gx0 + nx))
+    def write(self, gx0: int, gy0: int, arrays: Mapping) -> None:
+        """Store the state ``arrays`` (each ``(ny, nx)``) at lattice box ``(gx0, gy0)``."""
+        ny, nx = arrays["seen"].shape
+        t = TILE
+        for a in range(gy0 // t, (gy0 + ny - 1) // t + 1):
+            for b in range(gx0 // t, (gx0 + nx - 1) // t + 1):
+                self.tiles.setdefault((a, b), _neutral((t, t)))
+        for key, src, dst in self._overlapping(gx0, gy0, nx, ny):
+            tile = self.tiles[key]
+            for k, v in arrays.items():
+                tile[k][src] = v[dst]
+
+    def pooled(self, factor: int, score: Callable) -> _Level:
+        """This level seen at ``factor`` times its cell: each block takes, per engine, the
+        state of its least safe sub-cell by ``score(engine, state)`` (NaN never chosen);
+        ``seen`` if any sub-cell was seen."""
+        src = self
+        while factor > 1:
+            f = min(factor, TILE)
+            out = _Level(src.cell * f)
+            for (ty, tx), tile in src.tiles.items():
+                pooled = {"seen": _blocks(tile["seen"], f).any(axis=-1)}
+                for e, keys in _STATE.items():
+                    s = _blocks(score(e, tile), f)
+                    pick = np.argmin(np.where(np.isnan(s), np.inf, s), axis=-1)[..., None]
+                    for k in (f"t_{e}",) + keys:
+                        pooled[k] = np.take_along_axis(_blocks(tile[k], f), pick, -1)[..., 0]
+                n = TILE // f
+                out.write(tx * n, ty * n, pooled)
+            src, factor = out, factor // f
+        return src
 
 
 class SafetyMap:
@@ -316,11 +359,8 @@ class SafetyMap:
             raise ConfigError(f"output.observed has shape {observed.shape}; the grid is "
                               f"{grid.shape}")
         now = self._clock(time_s)
-        level = self.levels.get(grid.cell)
-        if level is None:
-            level = self.levels[grid.cell] = _Level(grid.cell, gx0, gy0, grid.nx, grid.ny)
-        sl = level.cover(gx0, gy0, grid.nx, grid.ny)
-        a = {k: v[sl] for k, v in level.arrays.items()}   # views
+        level = self.levels.setdefault(grid.cell, _Level(grid.cell))
+        a = level.window(gx0, gy0, grid.nx, grid.ny)
         scores, layers = output.scores, output.layers
 
         def fresh(e):
@@ -362,6 +402,7 @@ class SafetyMap:
                     a[k][ok] = comb[:, n]
                 a["t_evidential"][ok] = now
         a["seen"] |= observed
+        level.write(gx0, gy0, a)
         self.n_frames += 1
         self.tier = int(output.tier)
         self.time = now
@@ -383,31 +424,18 @@ class SafetyMap:
         return np.where(has, s, np.nan)
 
     def _on_grid(self, level: _Level, grid: SafetyGrid, gx0: int, gy0: int) -> dict:
-        """One level's evidence on the query grid: per engine ``{t_e, state...}``, ``seen``."""
+        """One level's evidence on the query grid: per engine ``t_e`` and state, ``seen``."""
         ratio = level.cell / grid.cell
-        if ratio >= 1.0:                       # same or coarser: the containing cell
-            r = int(round(ratio))
-            ix = (gx0 + np.arange(grid.nx)) // r
-            iy = (gy0 + np.arange(grid.ny)) // r
-            win = level.window(int(ix[0]), int(iy[0]), int(ix[-1] - ix[0] + 1),
-                               int(iy[-1] - iy[0] + 1))
-            take = np.ix_(iy - iy[0], ix - ix[0])
-            return {k: v[take] for k, v in win.items()}
-        r = int(round(1.0 / ratio))            # finer: r x r sub-cells per query cell
-        win = level.window(gx0 * r, gy0 * r, grid.nx * r, grid.ny * r)
-
-        def blocks(v):
-            return v.reshape(grid.ny, r, grid.nx, r).transpose(0, 2, 1, 3).reshape(
-                grid.ny, grid.nx, r * r)
-
-        out = {"seen": blocks(win["seen"]).any(axis=-1)}
-        for e, keys in _STATE.items():
-            s = blocks(self._level_score(e, win))
-            # conservative pooling: the least safe sub-cell's evidence (NaN never chosen)
-            pick = np.argmin(np.where(np.isnan(s), np.inf, s), axis=-1)[..., None]
-            for k in (f"t_{e}",) + keys:
-                out[k] = np.take_along_axis(blocks(win[k]), pick, axis=-1)[..., 0]
-        return out
+        if ratio < 1.0:                        # finer: pooled to the query's cell first
+            level = level.pooled(int(round(1.0 / ratio)), self._level_score)
+            ratio = 1.0
+        r = int(round(ratio))                  # same or coarser: the containing cell
+        ix = (gx0 + np.arange(grid.nx)) // r
+        iy = (gy0 + np.arange(grid.ny)) // r
+        win = level.window(int(ix[0]), int(iy[0]), int(ix[-1] - ix[0] + 1),
+                           int(iy[-1] - iy[0] + 1))
+        take = np.ix_(iy - iy[0], ix - ix[0])
+        return {k: v[take] for k, v in win.items()}
 
     def _gather(self, grid: SafetyGrid) -> tuple[dict, np.ndarray, np.ndarray]:
         """Per engine the evidence of all levels combined on ``grid``; seen; finest cell."""

@@ -344,3 +344,24 @@ def test_pipeline_fuse_is_the_assess_fusion_step(rng):
     assert tuple(fused) == FUSIONS
     for k in FUSIONS:
         np.testing.assert_array_equal(fused[k], scores[k])
+
+
+def test_levels_are_sparse_tiles_and_pool_across_them(rng):
+    fine = SafetyGrid(-10.0, -6.0, 0.25, 96, 80)     # straddles tile edges at lattice 0
+    p = rng.uniform(0.05, 0.95, fine.shape)
+    smap = SafetyMap().update(_output(fine, fuzzy=p, bayes=p, evidential=p, m_theta=0.1), fine)
+    far = SafetyGrid(5000.0, 5000.0, 0.25, 96, 80)    # 5 km away at the same level
+    smap.update(_output(far, fuzzy=0.5, bayes=0.5, evidential=0.5, m_theta=0.5), far)
+    assert len(smap.levels[0.25].tiles) <= 12          # the area seen, not the span
+    # a 32 m query (128 x 128 fine sub-cells per cell, across tiles): the worst sub-cell
+    query = SafetyGrid(-32.0, -32.0, 32.0, 2, 2)
+    got = smap.scores(query)["bayes"]
+    xc, yc = fine.centers()
+    for j in range(2):
+        for i in range(2):
+            inside = ((xc >= -32 + 32 * i) & (xc < 32 * i) & (yc >= -32 + 32 * j) &
+                      (yc < 32 * j))
+            assert got[j, i] == pytest.approx(p[inside].min(), rel=1e-12)
+    np.testing.assert_array_equal(smap.finest_cell(query), 0.25)
+    # and the fine grid itself still reads back its own scores
+    np.testing.assert_allclose(smap.scores(fine)["fuzzy"], p, rtol=1e-12)
