@@ -12,16 +12,44 @@ Altitude schedule (altitude above the ground at the target, ``ground_z``):
 2. powered descent: constant deceleration from ``parachute_speed`` to
    ``touchdown_speed`` reached at altitude 0.
 
-Lateral motion: during the parachute phase the lander drifts with the wind
-(``drift_speed`` in a random direction); at powered-descent ignition it is
-``divert_m`` from the target (random direction) and the powered phase steers
-it onto the target along a smooth-step path, so touchdown is over the target.
+Lateral motion (horizontal position minus the target):
 
-Attitude: roll and pitch (``tilt`` of :func:`nadir_pose`) are each the sum of
-two sinusoids of random period in ``[jitter_period_min_s,
-jitter_period_max_s]`` and phase, scaled so the off-nadir angle stays below
-``jitter_deg``; yaw is ``yaw_deg`` plus a slow sinusoid of amplitude
-``yaw_jitter_deg``. The angular rate is the body-frame rate of that motion.
+* glide path: ``-altitude * tan(approach_deg) * u(heading_deg)``, where
+  ``u = (sin heading, cos heading)`` is the direction of flight over the
+  ground (heading clockwise from north, like the sun's azimuth in
+  :func:`landsafe.terrain.frames.sun_direction`). The lander comes in
+  behind the target along the slanted glide path, so the line of sight from
+  the lander to the target is ``approach_deg`` off nadir; the glide offset is
+  0 at touchdown. ``approach_deg = 0`` (the default) is a vertical descent;
+* perturbation, on top of it: during the parachute phase the lander drifts
+  with the wind (``drift_speed`` in a random direction); at powered-descent
+  ignition it is ``divert_m`` from the glide path (random direction) and the
+  powered phase steers it back along a smooth-step path;
+* re-planning (:meth:`Descent.retarget`): each retarget at ``t_k`` to a new
+  target adds ``(new - previous target) * smoothstep((t - t_k) / (t_td -
+  t_k))`` for ``t > t_k``: position and velocity continuous at ``t_k``,
+  touchdown over the new target.
+
+So touchdown is over the (last) target whatever the approach.
+
+Attitude: the base orientation is nadir (``pointing = "nadir"``: boresight
+straight down) or a look-at of the current target (``"target"``: boresight
+from the lander to the target on the ground at ``ground_z``); in both the
+image "up" (sensor -y) is the heading projected onto the image plane, so a
+nadir image has north up when ``heading_deg = 0``. On top of it, the
+attitude jitter of a nadir sensor, in the body frame: roll and pitch
+(``tilt`` of :func:`nadir_pose`) are each the sum of two sinusoids of random
+period in ``[jitter_period_min_s, jitter_period_max_s]`` and phase, scaled
+so the off-boresight angle stays below ``jitter_deg``; yaw (about the
+boresight) is ``yaw_deg`` plus a slow sinusoid of amplitude
+``yaw_jitter_deg``. With ``pointing = "nadir"`` that is exactly
+``rotation_matrix(tilt_x, tilt_y, yaw - heading) @ NADIR``. The angular rate
+is the body-frame rate of the motion.
+
+Pointing and approach: a slanted approach with a nadir sensor would look past
+the site, so ``pointing`` defaults to follow the approach (``"nadir"`` when
+``approach_deg = 0``, ``"target"`` otherwise) and an explicit ``"nadir"``
+with ``approach_deg > 0`` is a :class:`ConfigError`.
 """
 
 from __future__ import annotations
@@ -37,6 +65,7 @@ from landsafe.render.sensors import SensorRig
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
+    choices,
     from_mapping,
     load_toml,
     to_mapping,
@@ -45,8 +74,15 @@ from landsafe.terrain.config import (
 from landsafe.terrain.frames import NADIR, rotation_matrix
 from landsafe.terrain.tables import SENSORS
 
-__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta",
+__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta", "look_at",
            "random_sun"]
+
+
+#: Fields added with slanted approaches: :meth:`DescentSpec.to_dict` writes them
+#: only when they differ from these defaults, so nadir descents keep the records
+#: (and the dataset bytes) they had before the fields existed.
+_RECORDED_IF_SET = {"approach_deg": 0.0, "heading_deg": 0.0, "pointing": None,
+                    "divert_max_m": 300.0}
 
 
 @dataclass(frozen=True)
@@ -74,10 +110,24 @@ class DescentSpec:
     nav_altitude_sigma_frac: float = field(default=0.002, metadata=bounds(0.0, 1.0))
     nav_attitude_sigma_deg: float = field(default=0.05, metadata=bounds(0.0, 45.0))
     gyro_sigma_dps: float = field(default=0.01, metadata=bounds(0.0, 100.0))
+    approach_deg: float = field(default=0.0, metadata=bounds(
+        0.0, 45.0, doc="line of sight to the target, off nadir"))
+    heading_deg: float = field(default=0.0, metadata=bounds(
+        -360.0, 360.0, doc="direction of flight, clockwise from north"))
+    pointing: str | None = field(default=None, metadata=choices(
+        "nadir", "target", doc="boresight; default nadir if approach_deg = 0 else target"))
+    divert_max_m: float = field(default=300.0, metadata=bounds(
+        0.0, 1e5, doc="max lateral divert at powered-descent ignition"))
 
     def __post_init__(self):
         object.__setattr__(self, "frame_altitudes", tuple(float(a) for a in self.frame_altitudes))
         validate(self, _path="descent")
+        if self.pointing == "nadir" and self.approach_deg > 0.0:
+            raise ConfigError(
+                f"descent.pointing = 'nadir' with descent.approach_deg = {self.approach_deg!r}: "
+                "a slanted approach needs pointing = 'target' (or approach_deg = 0); "
+                "leave pointing out to follow the approach"
+            )
         if self.powered_altitude > self.start_altitude:
             raise ConfigError(
                 f"descent.powered_altitude = {self.powered_altitude!r}: expected <= "
@@ -147,9 +197,38 @@ class DescentSpec:
         """Altitude (m) of every frame, as the descent's frames will have them."""
         return [float(self.altitude(float(t))) for t in self.frame_times()]
 
+    @property
+    def effective_pointing(self) -> str:
+        """``pointing`` resolved: as set, else ``"nadir"`` if ``approach_deg = 0`` else
+        ``"target"``."""
+        if self.pointing is not None:
+            return self.pointing
+        return "target" if self.approach_deg > 0.0 else "nadir"
+
+    def divert_reach_m(self, altitude_m: float) -> float:
+        """Lateral reach (m) left at ``altitude_m``: how far from the planned touchdown
+        point a new target may be (:meth:`Descent.retarget`).
+
+        Powered phase (``altitude_m <= powered_altitude``): the divert capability
+        shrinks with the altitude left, ``divert_max_m * altitude_m /
+        powered_altitude``. Parachute phase (above it): ``divert_max_m`` plus the
+        lateral drift the lander can still bias before ignition, ``drift_speed *
+        (altitude_m - powered_altitude) / parachute_speed``. Continuous, 0 at touchdown.
+        """
+        h = float(altitude_m)
+        if not h >= 0.0:
+            raise ConfigError(f"altitude_m = {altitude_m!r}: expected a number >= 0 (m)")
+        if h <= self.powered_altitude:
+            return self.divert_max_m * h / self.powered_altitude
+        return self.divert_max_m + self.drift_speed * (h - self.powered_altitude) \
+            / self.parachute_speed
+
     def to_dict(self) -> dict:
         d = to_mapping(self)
         d["frame_altitudes"] = list(self.frame_altitudes)
+        for k, v in _RECORDED_IF_SET.items():
+            if d[k] == v:
+                del d[k]
         return d
 
     @classmethod
@@ -233,6 +312,29 @@ def _smoothstep(s):
     return s * s * (3.0 - 2.0 * s)
 
 
+def look_at(position, point, heading: float = 0.0) -> np.ndarray:
+    """World-from-sensor rotation of a sensor at ``position`` looking at ``point``.
+
+    The boresight (+z) points from ``position`` to ``point`` (m, terrain frame);
+    the image "up" (sensor -y) is the horizontal direction ``heading`` (radians,
+    clockwise from north) projected onto the image plane, so straight down with
+    ``heading = 0`` this is :data:`NADIR` (north up, east right). Straight down
+    (or ``point`` at ``position``) it is ``Rz(-heading) @ NADIR``.
+    """
+    d = np.asarray(point, dtype=float) - np.asarray(position, dtype=float)
+    n = float(np.linalg.norm(d))
+    z = d / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+    up = np.array([math.sin(heading), math.cos(heading), 0.0])
+    up = up - (up @ z) * z
+    nu = float(np.linalg.norm(up))
+    if nu < 1e-9:  # looking along the heading (horizontal): fall back to the vertical
+        up = np.array([0.0, 0.0, 1.0]) - z[2] * z
+        nu = float(np.linalg.norm(up))
+    y = -up / nu
+    x = np.cross(y, z)
+    return np.column_stack([x, y, z])
+
+
 def _vee(m: np.ndarray) -> np.ndarray:
     return np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) * 0.5
 
@@ -256,9 +358,10 @@ class Descent:
         Trajectory parameters; keyword overrides of its fields may also be
         given directly (``Descent(frame_altitudes=[9000, 3000, 500])``).
     target : (x, y)
-        Touchdown point, terrain frame, m.
+        Touchdown point, terrain frame, m (:meth:`retarget` moves it).
     ground_z : float
-        Ground height at the target (altitudes are above it), m.
+        Ground height at the target (altitudes are above it), m. It stays the
+        altitude datum after a retarget.
     rig : SensorRig, optional
         Gives the tiers and active sensors of each frame.
     seed : int or numpy.random.SeedSequence
@@ -269,6 +372,11 @@ class Descent:
     ----------
     frames : list of Frame
     seeds : dict of name -> entropy/spawn key
+    target : ndarray (2,)
+        The current touchdown point (the last retarget's, else ``initial_target``).
+    initial_target : ndarray (2,)
+    retargets : list of (time_s, ndarray (2,))
+        Re-plans so far, in time order (:meth:`retarget`).
     """
 
     def __init__(self, spec=None, *, target=(0.0, 0.0), ground_z=0.0, rig=None, seed=0,
@@ -291,8 +399,11 @@ class Descent:
             "navigation": {"entropy": ss.entropy, "spawn_key": list(nav_ss.spawn_key)},
         }
         rng = np.random.default_rng(traj_ss)
+        self.initial_target = self.target.copy()
+        self.retargets: list[tuple[float, np.ndarray]] = []  # (time, new target)
         self._init_motion(rng)
-        self.frames = self._make_frames(np.random.default_rng(nav_ss))
+        self._nav_draws = self._draw_navigation(np.random.default_rng(nav_ss))
+        self.frames = [self._frame(i, float(t)) for i, t in enumerate(self.frame_times())]
 
     # -- altitude schedule (the spec's law) --------------------------------
     @property
@@ -327,27 +438,70 @@ class Descent:
         self._yaw_w = 2 * np.pi / rng.uniform(lo * 2, hi * 2)
         self._yaw_p = rng.uniform(0, 2 * np.pi)
 
+    def target_at(self, t: float) -> np.ndarray:
+        """The target the guidance flies to at time ``t`` (the last retarget before ``t``)."""
+        aim = self.initial_target
+        for tk, new in self.retargets:
+            if t > tk:
+                aim = new
+        return aim
+
+    def _aim_path(self, t: float) -> np.ndarray:
+        """Horizontal point the lateral path converges on: the initial target plus each
+        retarget's shift blended in by a smooth step from its time to touchdown."""
+        p = self.initial_target
+        prev = self.initial_target
+        for tk, new in self.retargets:
+            if t > tk:
+                p = p + (new - prev) * _smoothstep((t - tk) / (self.touchdown_time - tk))
+            prev = new
+        return p
+
     def position(self, t) -> np.ndarray:
         """True sensor position at time ``t`` (scalar), terrain frame, m."""
         t = float(t)
+        s = self.spec
         t1 = self.powered_start_time
         if t <= t1:
             off = self._divert + self._wind * (t - t1)
         else:
             off = self._divert * (1.0 - _smoothstep((t - t1) / (self.touchdown_time - t1)))
-        z = self.ground_z + float(self.altitude(t))
-        return np.array([self.target[0] + off[0], self.target[1] + off[1], z])
+        alt = float(self.altitude(t))
+        if s.approach_deg > 0.0:  # behind the target on the glide path
+            off = off - alt * math.tan(math.radians(s.approach_deg)) * self._heading_xy
+        base = self._aim_path(t) if self.retargets else self.initial_target
+        z = self.ground_z + alt
+        return np.array([base[0] + off[0], base[1] + off[1], z])
 
-    def rotation(self, t: float) -> np.ndarray:
-        """True world-from-sensor rotation at time ``t``."""
+    @property
+    def _heading_xy(self) -> np.ndarray:
+        h = math.radians(self.spec.heading_deg)
+        return np.array([math.sin(h), math.cos(h)])
+
+    def _jitter(self, t: float) -> tuple[np.ndarray, float]:
         s = self.spec
         amp = math.radians(s.jitter_deg) / (2.0 * math.sqrt(2.0))
         tilt = amp * np.sin(self._jit_w * t + self._jit_p).sum(axis=1)
         yaw = math.radians(s.yaw_deg) + math.radians(s.yaw_jitter_deg) * math.sin(
             self._yaw_w * t + self._yaw_p
         )
-        return rotation_matrix(tilt[0], tilt[1], yaw) @ NADIR
+        return tilt, yaw
 
+    def rotation(self, t: float, *, aim=None) -> np.ndarray:
+        """True world-from-sensor rotation at time ``t``.
+
+        ``aim`` (x, y): the point a ``"target"``-pointing sensor looks at
+        (default :meth:`target_at` ``t``).
+        """
+        tilt, yaw = self._jitter(t)
+        heading = math.radians(self.spec.heading_deg)
+        if self.spec.effective_pointing == "nadir":
+            return rotation_matrix(tilt[0], tilt[1], yaw - heading) @ NADIR
+        aim = self.target_at(t) if aim is None else np.asarray(aim, dtype=float)
+        base = look_at(self.position(t), (aim[0], aim[1], self.ground_z), heading)
+        # the nadir jitter in the body frame: NADIR^T J NADIR (= J's rotation about the
+        # boresight for yaw), so base = Rz(-heading) NADIR gives the nadir formula
+        return base @ (NADIR.T @ rotation_matrix(tilt[0], tilt[1], yaw) @ NADIR)
     def pose(self, t: float) -> np.ndarray:
         p = np.eye(4)
         p[:3, :3] = self.rotation(t)
@@ -355,10 +509,15 @@ class Descent:
         return p
 
     def angular_rate(self, t: float, dt: float = 1e-3) -> np.ndarray:
-        """Body-frame angular rate at ``t`` (rad/s): vee(R^T dR/dt)."""
-        r0, r1 = self.rotation(t - dt), self.rotation(t + dt)
+        """Body-frame angular rate at ``t`` (rad/s): vee(R^T dR/dt).
+
+        A target-pointing sensor keeps the target of ``t`` over ``t ± dt`` (the
+        boresight steps to a new target at a retarget's time).
+        """
+        aim = self.target_at(t) if self.spec.effective_pointing == "target" else None
+        r0, r1 = self.rotation(t - dt, aim=aim), self.rotation(t + dt, aim=aim)
         rdot = (r1 - r0) / (2 * dt)
-        return _vee(self.rotation(t).T @ rdot)
+        return _vee(self.rotation(t, aim=aim).T @ rdot)
 
     def velocity(self, t: float, dt: float = 1e-3) -> np.ndarray:
         return (self.position(t + dt) - self.position(max(t - dt, 0.0))) / (t + dt - max(t - dt, 0))
@@ -367,38 +526,103 @@ class Descent:
     def frame_times(self) -> np.ndarray:
         return self.spec.frame_times()
 
-    def _make_frames(self, nav_rng) -> list[Frame]:
+    def _draw_navigation(self, nav_rng) -> list[tuple]:
+        """Navigation errors of every frame, drawn once per frame index.
+
+        The draws depend on the frame's altitude only (the spec's law), never on
+        the lateral path, so :meth:`retarget` reuses them.
+        """
         s = self.spec
-        frames = []
-        for i, t in enumerate(self.frame_times()):
-            t = float(t)
-            pose = self.pose(t)
-            alt = float(self.altitude(t))
+        draws = []
+        for t in self.frame_times():
+            alt = float(self.altitude(float(t)))
             sig_p = s.nav_position_sigma_m + s.nav_position_sigma_frac * alt
-            nav = pose.copy()
-            nav[:3, 3] += nav_rng.normal(0.0, sig_p, size=3)
-            err = nav_rng.normal(0.0, math.radians(s.nav_attitude_sigma_deg), size=3)
-            nav[:3, :3] = _small_rotation(err) @ pose[:3, :3]
-            rate = self.angular_rate(t)
-            nav_rate = rate + nav_rng.normal(0.0, math.radians(s.gyro_sigma_dps), size=3)
-            nav_alt = alt + nav_rng.normal(0.0, s.nav_altitude_sigma_frac * alt)
-            frames.append(
-                Frame(
-                    index=i,
-                    time=t,
-                    altitude=alt,
-                    tier=self.rig.tier(alt),
-                    pose=pose,
-                    nav_pose=nav,
-                    active=self.rig.active(alt),
-                    angular_rate=rate,
-                    nav_angular_rate=nav_rate,
-                    nav_altitude=float(nav_alt),
-                    velocity=self.velocity(t),
-                    ground_z=self.ground_z,
-                )
-            )
-        return frames
+            d_pos = nav_rng.normal(0.0, sig_p, size=3)
+            d_att = nav_rng.normal(0.0, math.radians(s.nav_attitude_sigma_deg), size=3)
+            d_rate = nav_rng.normal(0.0, math.radians(s.gyro_sigma_dps), size=3)
+            d_alt = nav_rng.normal(0.0, s.nav_altitude_sigma_frac * alt)
+            draws.append((d_pos, d_att, d_rate, d_alt))
+        return draws
+
+    def _frame(self, i: int, t: float) -> Frame:
+        d_pos, d_att, d_rate, d_alt = self._nav_draws[i]
+        pose = self.pose(t)
+        alt = float(self.altitude(t))
+        nav = pose.copy()
+        nav[:3, 3] += d_pos
+        nav[:3, :3] = _small_rotation(d_att) @ pose[:3, :3]
+        rate = self.angular_rate(t)
+        return Frame(
+            index=i,
+            time=t,
+            altitude=alt,
+            tier=self.rig.tier(alt),
+            pose=pose,
+            nav_pose=nav,
+            active=self.rig.active(alt),
+            angular_rate=rate,
+            nav_angular_rate=rate + d_rate,
+            nav_altitude=float(alt + d_alt),
+            velocity=self.velocity(t),
+            ground_z=self.ground_z,
+        )
+
+    # -- re-planning -------------------------------------------------------
+    def divert_reach_m(self, time_s: float) -> float:
+        """Lateral reach (m) left at ``time_s``: :meth:`DescentSpec.divert_reach_m` of
+        the altitude then."""
+        return self.spec.divert_reach_m(float(self.altitude(float(time_s))))
+
+    def retarget(self, time_s: float, target_xy, *, check_reach: bool = True) -> list[Frame]:
+        """Re-plan the lateral path at ``time_s`` to touch down over ``target_xy``.
+
+        For ``t > time_s`` the path is the previous one plus ``(target_xy -
+        target) * smoothstep((t - time_s) / (touchdown_time - time_s))``: the
+        position and the velocity are continuous at ``time_s`` and touchdown is
+        over ``target_xy``. A ``"target"``-pointing sensor looks at the new target
+        from ``time_s`` on. The altitude law, the altitude datum ``ground_z`` and
+        the frame times stay; the frames after ``time_s`` are rebuilt with the
+        same navigation-error draws (drawn per frame index), the frames at or
+        before it are kept as they are.
+
+        Parameters
+        ----------
+        time_s : float
+            In ``[0, touchdown_time)``, not before the previous retarget.
+        target_xy : (x, y)
+            New touchdown point, terrain frame, m.
+        check_reach : bool
+            Raise :class:`ConfigError` when the new target is farther from the
+            current one than :meth:`divert_reach_m` at ``time_s``.
+
+        Returns
+        -------
+        list of Frame: the rebuilt frames (those with ``time > time_s``).
+        """
+        t = float(time_s)
+        new = np.asarray(target_xy, dtype=float).reshape(2)
+        if not 0.0 <= t < self.touchdown_time:
+            raise ConfigError(f"retarget time_s = {time_s!r}: expected a time in [0, "
+                              f"touchdown_time = {self.touchdown_time:.6g}) s")
+        if self.retargets and t < self.retargets[-1][0]:
+            raise ConfigError(f"retarget time_s = {time_s!r}: expected >= the previous "
+                              f"retarget's time {self.retargets[-1][0]!r} s")
+        if not np.all(np.isfinite(new)):
+            raise ConfigError(f"retarget target_xy = {list(new)!r}: expected finite (x, y) m")
+        dist = float(np.hypot(*(new - self.target)))
+        reach = self.divert_reach_m(t)
+        if check_reach and dist > reach * (1.0 + 1e-9):
+            raise ConfigError(
+                f"retarget target_xy = {new.tolist()!r}: {dist:.6g} m from the current "
+                f"target, expected within the divert reach {reach:.6g} m at t = {t:.6g} s "
+                f"(altitude {float(self.altitude(t)):.6g} m; DescentSpec.divert_reach_m)")
+        self.retargets.append((t, new))
+        self.target = new.copy()
+        times = self.frame_times()
+        for i, ti in enumerate(times):
+            if float(ti) > t:
+                self.frames[i] = self._frame(i, float(ti))
+        return [f for f in self.frames if f.time > t]
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -410,12 +634,28 @@ class Descent:
         return self.frames[i]
 
     def to_dict(self) -> dict:
-        return {
+        """JSON-able record: spec, initial ``target``, ``ground_z``, seeds and, once
+        re-planned, ``retargets`` = ``[[time_s, x, y], ...]`` (:meth:`from_dict`
+        replays them)."""
+        d = {
             "spec": self.spec.to_dict(),
-            "target": self.target.tolist(),
+            "target": self.initial_target.tolist(),
             "ground_z": self.ground_z,
             "seeds": self.seeds,
         }
+        if self.retargets:
+            d["retargets"] = [[t, float(p[0]), float(p[1])] for t, p in self.retargets]
+        return d
+
+    @classmethod
+    def from_dict(cls, d, *, rig=None) -> Descent:
+        """The descent of a :meth:`to_dict` record (retargets replayed, reach not checked)."""
+        root = d["seeds"]["root"]
+        ss = np.random.SeedSequence(root["entropy"], spawn_key=tuple(root["spawn_key"]))
+        out = cls(d["spec"], target=d["target"], ground_z=d["ground_z"], rig=rig, seed=ss)
+        for t, x, y in d.get("retargets", []):
+            out.retarget(t, (x, y), check_reach=False)
+        return out
 
 
 def sensor_meta(rig: SensorRig, name: str) -> dict:
