@@ -14,7 +14,7 @@ import numpy as np
 
 from landsafe.terrain.config import ConfigError
 
-__all__ = ["SafetyGrid", "footprint_side", "frame_grid"]
+__all__ = ["SLANT_MIN_DEG", "SafetyGrid", "footprint_side", "frame_grid", "off_nadir"]
 
 
 @dataclass(frozen=True)
@@ -78,15 +78,41 @@ class SafetyGrid:
         return cls(d["x0"], d["y0"], d["cell"], d["nx"], d["ny"])
 
 
-def footprint_side(meta: dict, sensor: str | None = None) -> float:
-    """Ground footprint width (m) of a sensor at the meta's nav altitude (nadir).
+#: Navigation boresights within this angle of nadir (degrees) keep the nadir
+#: footprint (:func:`footprint_side`): the attitude jitter of a nadir descent
+#: (a few degrees) leaves the grids, and the datasets' bytes, as they were.
+SLANT_MIN_DEG = 10.0
 
-    ``sensor`` defaults to the camera in tiers 2-3 and the radar in tier 1.
+
+def off_nadir(meta: dict) -> float:
+    """Off-nadir angle (rad) of the navigation boresight of ``meta`` (0 without a pose)."""
+    pose = meta.get("nav_pose")
+    if pose is None:
+        return 0.0
+    axis = np.asarray(pose, dtype=float)[:3, 2]
+    return math.acos(max(-1.0, min(1.0, -float(axis[2]) / float(np.linalg.norm(axis)))))
+
+
+def footprint_side(meta: dict, sensor: str | None = None) -> float:
+    """Ground footprint width (m) of a sensor at the meta's nav altitude.
+
+    Nadir (boresight within :data:`SLANT_MIN_DEG` of nadir): ``2 h tan(fov/2)``
+    with ``h`` the nav altitude. Slanted (off-nadir angle ``theta`` of the nav
+    boresight above it): the width across the line of sight at the boresight's
+    ground point on level ground, ``2 (h / cos theta) tan(fov/2)`` (from the
+    slant range); along the line of sight the footprint is longer, ``h
+    (tan(theta + fov/2) - tan(theta - fov/2))``, so a square of this side lies
+    within it. ``sensor`` defaults to the camera in tiers 2-3 and the radar in
+    tier 1.
     """
     if sensor is None:
         sensor = "radar" if int(meta["tier"]) == 1 else "camera"
     fov = math.radians(float(meta["sensors"][sensor]["fov_deg"]))
-    return 2.0 * float(meta["altitude"]) * math.tan(fov / 2.0)
+    reach = float(meta["altitude"])
+    theta = off_nadir(meta)
+    if theta > math.radians(SLANT_MIN_DEG):
+        reach /= math.cos(theta)
+    return 2.0 * reach * math.tan(fov / 2.0)
 
 
 def frame_grid(meta: dict, cells: int = 64):
@@ -94,7 +120,8 @@ def frame_grid(meta: dict, cells: int = 64):
 
     Centred on the ground point of the navigation boresight (ground height
     estimated as ``nav z - altitude``); side = the camera footprint (tiers 2-3)
-    or the radar footprint (tier 1); cell size snapped to the nearest power of
+    or the radar footprint (tier 1), across the line of sight for a slanted
+    boresight (:func:`footprint_side`); cell size snapped to the nearest power of
     two metres; ``x0``, ``y0`` multiples of the cell size (a global lattice).
 
     Returns
