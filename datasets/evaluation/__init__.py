@@ -10,23 +10,24 @@ Nothing outside this folder imports it except the toolkit-wide front ends,
 the root ``landsafe`` command (:mod:`landsafe.datasets.cli`) and the bench
 runner (:mod:`landsafe.datasets.bench`).
 
-==================  ========================================================
-module              what it holds
-==================  ========================================================
-``train``           :func:`train` (``landsafe train``), :func:`load_calibrators`
-``assess``          :func:`assess_sample` (``landsafe assess``)
-``evaluate``        :func:`evaluate` (``landsafe evaluate``)
-``results``         :class:`FrameResult`, the stored frames and ``metrics.json``
-``aggregate``       metrics per engine and tier, site success, sensor agreement
-``faults``          failed and degraded sensors, and what they change
-``truth_scores``    registration error, crater and rock detectors vs the catalogue
-``metrics``         the scoring functions (ROC-AUC, false-safe rate, calibration...)
-``claims``          the paper's qualitative claims checked with numbers
-``report``          :func:`write_report` (``landsafe report``): HTML and Markdown
-``figures``         the figures themselves (matplotlib, terrain relief in Mitsuba)
-``figure_set``      which frames the figures show and what they are drawn on
-``cli``             the ``train``, ``evaluate``, ``report`` and ``assess`` commands
-==================  ========================================================
+======================  ========================================================
+module                  what it holds
+======================  ========================================================
+``train``               :func:`train` (``landsafe train``), :func:`load_calibrators`
+``assess``              :func:`assess_sample` (``landsafe assess``)
+``evaluate``            :func:`evaluate` (``landsafe evaluate``)
+``results``             :class:`FrameResult`, the stored frames and ``metrics.json``
+``aggregate``           metrics per engine and tier, site success, sensor agreement
+``faults``              failed and degraded sensors, and what they change
+``truth_scores``        registration error, crater and rock detectors vs the catalogue
+``registration_error``  the onboard camera registration vs the truth points (slant bench)
+``metrics``             the scoring functions (ROC-AUC, false-safe rate, calibration...)
+``claims``              the paper's qualitative claims checked with numbers
+``report``              :func:`write_report` (``landsafe report``): HTML and Markdown
+``figures``             the figures themselves (matplotlib, terrain relief in Mitsuba)
+``figure_set``          which frames the figures show and what they are drawn on
+``cli``                 the ``train``, ``evaluate``, ``report`` and ``assess`` commands
+======================  ========================================================
 
 The names below are re-exported here. The two entry points are imported from
 their modules, ``from landsafe.datasets.evaluation.train import train`` and

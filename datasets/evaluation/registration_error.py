@@ -103,12 +103,14 @@ def camera_registration_error(obs, meta: Mapping | None = None, truth: Mapping |
 
 def slant_bench(*, angles_deg=(0.0, 20.0, 45.0), altitudes_m=(600.0, 2000.0), heading_deg=30.0,
                 seed: int = 1, camera_px: int = 128, cells: int = 32, noise: bool = True,
-                terrain=None) -> list[dict]:
+                nav_error: bool = True, terrain=None) -> list[dict]:
     """Registration error of rendered frames by off-nadir approach angle and altitude.
 
     One seeded default descent per angle (``approach_deg``, target pointing,
     navigation errors and attitude jitter as the defaults, sensor noise on
-    unless ``noise`` is false) over a seeded procedural terrain (``terrain``,
+    unless ``noise`` is false; ``nav_error = False`` zeroes the navigation
+    errors, leaving the error of the ranges and of their interpolation along
+    the camera rays) over a seeded procedural terrain (``terrain``,
     default ``Terrain(seed=seed)``), frames at ``altitudes_m``, a
     ``camera_px``² camera. Returns one row per frame: the angle, altitude,
     tier and :func:`camera_registration_error`'s numbers.
@@ -119,16 +121,18 @@ def slant_bench(*, angles_deg=(0.0, 20.0, 45.0), altitudes_m=(600.0, 2000.0), he
     terrain = Terrain(seed=seed) if terrain is None else terrain
     rig = SensorRig.from_mapping({"camera": {"shape": [camera_px, camera_px]}})
     sun = Sun(35.0, 120.0)
+    nav = {} if nav_error else {"nav_position_sigma_m": 0.0, "nav_position_sigma_frac": 0.0,
+                                "nav_attitude_sigma_deg": 0.0, "nav_altitude_sigma_frac": 0.0}
     rows = []
     for ang in angles_deg:
         z0 = float(np.asarray(terrain.height(np.array(0.0), np.array(0.0))))
         d = Descent(approach_deg=float(ang), heading_deg=heading_deg, ground_z=z0, rig=rig,
-                    frame_altitudes=sorted(altitudes_m, reverse=True), seed=seed)
+                    frame_altitudes=sorted(altitudes_m, reverse=True), seed=seed, **nav)
         for f in d.frames:
             obs = render_frame(terrain, f, rig, sun, seed=seed, noise=noise, truth=False)
             err = camera_registration_error(obs, cells=cells)
             rows.append({"approach_deg": float(ang), "altitude_m": f.altitude,
-                         "tier": f.tier, **err})
+                         "tier": f.tier, "seed": seed, "nav_error": nav_error, **err})
     return rows
 
 
@@ -137,17 +141,20 @@ def _main() -> None:  # pragma: no cover - a bench, run by hand
     import json
 
     ap = argparse.ArgumentParser(description=slant_bench.__doc__.splitlines()[0])
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, nargs="+", default=[1])
     ap.add_argument("--camera-px", type=int, default=128)
-    ap.add_argument("--no-noise", action="store_true")
+    ap.add_argument("--no-noise", action="store_true", help="noise-free sensors")
+    ap.add_argument("--no-nav-error", action="store_true", help="navigation pose = true pose")
     ap.add_argument("--json", help="also write the rows here")
     a = ap.parse_args()
-    rows = slant_bench(seed=a.seed, camera_px=a.camera_px, noise=not a.no_noise)
-    print(f"{'approach':>8} {'alt m':>7} {'tier':>4} {'cell m':>6} {'med m':>6} {'p95 m':>6} "
-          f"{'med c':>6} {'p95 c':>6}  lidar/radar/plane")
+    rows = [r for seed in a.seed for r in slant_bench(
+        seed=seed, camera_px=a.camera_px, noise=not a.no_noise, nav_error=not a.no_nav_error)]
+    print(f"{'seed':>4} {'approach':>8} {'alt m':>7} {'tier':>4} {'cell m':>6} {'med m':>6} "
+          f"{'p95 m':>6} {'med c':>6} {'p95 c':>6}  lidar/radar/plane")
     for r in rows:
         s = r["sources"]
-        print(f"{r['approach_deg']:8.0f} {r['altitude_m']:7.0f} {r['tier']:4d} {r['cell_m']:6.2f} "
+        print(f"{r['seed']:4d} {r['approach_deg']:8.0f} {r['altitude_m']:7.0f} {r['tier']:4d} "
+              f"{r['cell_m']:6.2f} "
               f"{r['median_m']:6.2f} {r['p95_m']:6.2f} {r['median_cells']:6.2f} "
               f"{r['p95_cells']:6.2f}  {s['lidar']:.2f}/{s['radar']:.2f}/{s['plane']:.2f}")
     if a.json:
