@@ -23,6 +23,7 @@ import numpy as np
 
 __all__ = [
     "NADIR",
+    "SLANT_MIN_DEG",
     "focal_length_px",
     "nadir_pose",
     "observed_ground_points",
@@ -136,7 +137,11 @@ def observed_ground_points(nav_pose, true_pose, x, y, z_nav: float, surface, *,
     estimate, nav z minus nav altitude) is a direction in the sensor frame of
     ``nav_pose``; that direction is cast from ``true_pose`` and intersected with
     ``surface(x, y)`` (true heights, m) by fixed-point iteration on the height
-    (converges fast near nadir). Returns ``(x_obs, y_obs)`` shaped like ``x``.
+    (converges fast near nadir); where it has not converged after
+    ``iterations`` in a slanted view (true boresight more than
+    :data:`SLANT_MIN_DEG` off nadir: steep ground seen at a slant), by
+    bracketing the first crossing along the ray and bisecting it. Returns ``(x_obs, y_obs)`` shaped
+    like ``x``.
     """
     nav = np.asarray(nav_pose, dtype=float)
     true = np.asarray(true_pose, dtype=float)
@@ -148,9 +153,68 @@ def observed_ground_points(nav_pose, true_pose, x, y, z_nav: float, surface, *,
     if np.any(d[..., 2] >= 0):
         raise ValueError("observed_ground_points: a ray does not point down")
     z = np.full(x.shape, float(z_nav))
+    z_prev = z
     for _ in range(int(iterations)):
         t = (z - o[2]) / d[..., 2]
         gx, gy = o[0] + t * d[..., 0], o[1] + t * d[..., 1]
-        z = np.asarray(surface(gx, gy), dtype=float)
+        z_prev, z = z, np.asarray(surface(gx, gy), dtype=float)
     t = (z - o[2]) / d[..., 2]
+    # the iteration contracts only where |slope| tan(off-nadir) < 1: steep ground seen
+    # at a slant does not converge; there, the first crossing of the ray by bracketing
+    # (slanted views only: nadir views keep the iteration's points, and their labels)
+    slanted = -float(true[2, 2]) < np.cos(np.radians(SLANT_MIN_DEG))
+    bad = ~(np.abs(z - z_prev) <= CONVERGED_M)
+    if slanted and iterations and bad.any():
+        t = np.array(t, dtype=float)
+        t[bad] = _first_crossing(o, d[bad], surface, float(z_nav), t[bad])
     return o[0] + t * d[..., 0], o[1] + t * d[..., 1]
+
+
+#: Height change (m) below which the fixed-point iteration of
+#: :func:`observed_ground_points` counts as converged in a slanted view.
+CONVERGED_M = 1e-3
+
+#: Boresights within this angle of nadir (degrees) are nadir views: the
+#: attitude jitter of a nadir descent (a few degrees) stays below it. Slanted
+#: views get the slant-range footprint (:func:`landsafe.terrain.grid.footprint_side`)
+#: and the bracketing fallback of :func:`observed_ground_points`; nadir views keep
+#: what they had before slanted descents existed (and datasets their bytes).
+SLANT_MIN_DEG = 10.0
+
+
+def _first_crossing(o, d, surface, z_ref: float, t_fallback, *, steps: int = 256,
+                    bisections: int = 48, chunk: int = 2048) -> np.ndarray:
+    """Ray parameter of the first crossing of rays ``o + t d`` (d (n, 3)) with ``surface``.
+
+    The rays are marched in ``steps`` from the height ``z_ref + h/2`` down to
+    ``z_ref - h/2`` (``h = o_z - z_ref``, the altitude) and the first bracket
+    where the ray goes below the surface is bisected. Rays with no crossing in
+    that span keep ``t_fallback``.
+    """
+    h = float(o[2]) - z_ref
+    out = np.array(t_fallback, dtype=float).reshape(-1)
+    frac = np.linspace(0.0, 1.0, steps + 1)
+    for i in range(0, len(d), chunk):
+        dd = d[i:i + chunk]
+        t0 = (z_ref + 0.5 * h - o[2]) / dd[:, 2]
+        t1 = (z_ref - 0.5 * h - o[2]) / dd[:, 2]
+        tt = t0[:, None] + (t1 - t0)[:, None] * frac[None, :]
+        f = o[2] + tt * dd[:, 2:3] - np.asarray(
+            surface(o[0] + tt * dd[:, 0:1], o[1] + tt * dd[:, 1:2]), dtype=float)
+        below = f <= 0.0
+        has = below.any(axis=1) & (f[:, 0] > 0.0)
+        if not has.any():
+            continue
+        k = np.argmax(below, axis=1)[has]
+        rows = np.flatnonzero(has)
+        lo, hi = tt[rows, k - 1], tt[rows, k]
+        dh = dd[rows]
+        for _ in range(bisections):
+            mid = 0.5 * (lo + hi)
+            fm = o[2] + mid * dh[:, 2] - np.asarray(
+                surface(o[0] + mid * dh[:, 0], o[1] + mid * dh[:, 1]), dtype=float)
+            up = fm > 0.0
+            lo = np.where(up, mid, lo)
+            hi = np.where(up, hi, mid)
+        out[i + rows] = 0.5 * (lo + hi)
+    return out

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.frames import SLANT_MIN_DEG
 
 __all__ = ["SLANT_MIN_DEG", "SafetyGrid", "footprint_side", "frame_grid", "off_nadir"]
 
@@ -78,12 +79,6 @@ class SafetyGrid:
         return cls(d["x0"], d["y0"], d["cell"], d["nx"], d["ny"])
 
 
-#: Navigation boresights within this angle of nadir (degrees) keep the nadir
-#: footprint (:func:`footprint_side`): the attitude jitter of a nadir descent
-#: (a few degrees) leaves the grids, and the datasets' bytes, as they were.
-SLANT_MIN_DEG = 10.0
-
-
 def off_nadir(meta: dict) -> float:
     """Off-nadir angle (rad) of the navigation boresight of ``meta`` (0 without a pose)."""
     pose = meta.get("nav_pose")
@@ -96,7 +91,8 @@ def off_nadir(meta: dict) -> float:
 def footprint_side(meta: dict, sensor: str | None = None) -> float:
     """Ground footprint width (m) of a sensor at the meta's nav altitude.
 
-    Nadir (boresight within :data:`SLANT_MIN_DEG` of nadir): ``2 h tan(fov/2)``
+    Nadir (boresight within :data:`~landsafe.terrain.frames.SLANT_MIN_DEG` of
+    nadir, 10 deg: the jitter of a nadir descent keeps today's grids): ``2 h tan(fov/2)``
     with ``h`` the nav altitude. Slanted (off-nadir angle ``theta`` of the nav
     boresight above it): the width across the line of sight at the boresight's
     ground point on level ground, ``2 (h / cos theta) tan(fov/2)`` (from the
