@@ -14,6 +14,15 @@ onboard error: pose, ranges and their interpolation along the camera rays.
 renders slanted frames over a procedural terrain and tabulates the error by
 off-nadir angle and altitude (``python -m
 landsafe.datasets.evaluation.registration_error``).
+
+Measured (``Terrain(seed=1)``, 128² camera, sensor noise on, heading 30 deg,
+32-cell grids; horizontal median / p95, mean of seeds 1-4): with the default
+navigation errors, 600 m (4 m cells): 2.08 / 2.13 m at 0 deg, 2.14 / 2.21 m at
+20 deg, 2.39 / 2.56 m at 45 deg; 2000 m (8 m cells at 0 deg, 16 m slanted):
+4.88 / 5.02, 4.64 / 4.90, 4.43 / 5.42 m. The navigation pose error dominates
+(one offset per frame, so median and p95 are close); with it zeroed the ranges
+and their interpolation leave, at 0 / 20 / 45 deg, p95 0.04 / 0.13 / 0.54 m at
+600 m and 0.11 / 0.50 / 2.06 m at 2000 m (radar only, beams 2.4 deg apart).
 """
 
 from __future__ import annotations
