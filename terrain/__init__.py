@@ -35,7 +35,7 @@ from landsafe.terrain.spec import (
     load_spec,
 )
 from landsafe.terrain.terrain import Terrain
-from landsafe.terrain.truth import GroundTruth, ground_truth
+from landsafe.terrain.truth import GroundTruth, ground_truth, position_safety, safety_raster
 
 __all__ = [
     "AnalyticTerrain",
@@ -63,7 +63,9 @@ __all__ = [
     "load_dem",
     "load_spec",
     "mesh_window",
+    "position_safety",
     "write_preview",
+    "safety_raster",
     "save_dem",
     "tilted",
 ]

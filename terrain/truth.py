@@ -62,6 +62,15 @@ position is unsafe (the ``unsafe_fraction`` argument raises that threshold):
 (cells no larger than a footprint) uses the binary ``safe``; the continuous
 fraction is the target at tiers 1-2 (and stored at every tier).
 
+Arbitrary positions
+-------------------
+:func:`position_safety` judges footprints centred anywhere (touchdown points
+of a landing run) by the same rules and code: a candidate position of a cell
+gets the verdict it has inside :func:`ground_truth` (same sample spacing).
+:func:`safety_raster` does it on a regular raster (a "true map", a lookup of
+touchdown outcomes), sharing height samples between footprints when the raster
+spacing is a whole multiple of the sample spacing.
+
 Pose-consistent labels (hazard-relative navigation)
 ---------------------------------------------------
 The onboard grid (:func:`~landsafe.terrain.grid.frame_grid`) is laid out from
@@ -117,7 +126,7 @@ from landsafe.terrain.resolvability import CAUSE_SENSORS, resolves, sensor_spaci
 from landsafe.terrain.tables import CAUSES
 
 __all__ = ["GroundTruth", "SensorView", "ground_truth", "candidate_positions", "pose_mapping",
-           "sensor_views", "assessable_masks", "SE_TARGET"]
+           "sensor_views", "assessable_masks", "position_safety", "safety_raster", "SE_TARGET"]
 
 HAZARDS = ("slope", "rock", "crater", "roughness")
 #: Standard error (Agresti-Coull) a randomly sampled cell's unsafe fraction must reach.
@@ -407,6 +416,16 @@ class _Catalogue:
                             np.ones(len(c))) > 0
 
 
+def _judge(slope, rough, rock_h, crater, lander) -> dict:
+    """Unsafe masks of positions by cause and ``any`` (the module docstring's four rules)."""
+    bad = {"slope": slope > math.radians(lander.max_slope_deg),
+           "roughness": rough > lander.max_roughness_m,
+           "rock": rock_h > lander.max_rock_height_m,
+           "crater": np.asarray(crater, dtype=bool)}
+    bad["any"] = bad["slope"] | bad["roughness"] | bad["rock"] | bad["crater"]
+    return bad
+
+
 class _Tally:
     """Per-cell counts and maxima over evaluated positions."""
 
@@ -420,11 +439,7 @@ class _Tally:
 
     def add(self, cell, slope, rough, rock_h, crater, lander):
         cell = cell.ravel()
-        bad = {"slope": slope.ravel() > math.radians(lander.max_slope_deg),
-               "roughness": rough.ravel() > lander.max_roughness_m,
-               "rock": rock_h.ravel() > lander.max_rock_height_m,
-               "crater": crater.ravel()}
-        bad["any"] = bad["slope"] | bad["roughness"] | bad["rock"] | bad["crater"]
+        bad = _judge(slope.ravel(), rough.ravel(), rock_h.ravel(), crater.ravel(), lander)
         size = self.n.size
         self.n += np.bincount(cell, minlength=size)
         for k, v in bad.items():
@@ -693,3 +708,97 @@ def assessable_masks(cx, cy, cell: float, lander: LanderSpec, views: Sequence[Se
         overall &= out[f"assessable_{cause}"]
     out["assessable"] = overall
     return out
+
+
+# -- arbitrary positions (touchdown outcomes, true maps) -----------------------------
+
+def _sample_fit(lander: LanderSpec, sample_spacing_m: float | None) -> _Fit:
+    radius = 0.5 * lander.footprint_diameter_m
+    s = radius / 3.0 if sample_spacing_m is None else float(sample_spacing_m)
+    if not 0.0 < s <= radius / 3.0 * (1.0 + 1e-9):
+        raise ConfigError(f"sample_spacing_m = {sample_spacing_m!r}: expected a number in "
+                          f"(0, {radius / 3.0:g}] (footprint diameter / 6)")
+    return _Fit(*_offsets(s, radius), s)
+
+
+def _position_result(terrain, lander, x, y, slope, rough, shape) -> dict:
+    cat = _Catalogue(terrain, lander)
+    rock_h = cat.rock_height(x, y)
+    bad = _judge(slope, rough, rock_h, cat.crater(x, y), lander)
+    out = {"safe": ~bad["any"]}
+    out.update({k: bad[k] for k in CAUSES})
+    out["slope_deg"] = np.degrees(slope)
+    out["roughness_m"] = np.asarray(rough, dtype=np.float64)
+    out["rock_height_m"] = rock_h
+    return {k: np.reshape(v, shape) for k, v in out.items()}
+
+
+def position_safety(terrain, x, y, lander: LanderSpec | None = None, *,
+                    sample_spacing_m: float | None = None) -> dict[str, np.ndarray]:
+    """Ground-truth safety of a lander centred at arbitrary positions (not cells).
+
+    The rules of the module docstring, the same code as :func:`ground_truth`
+    applies to each of a cell's landing positions: a position of
+    :func:`candidate_positions` is judged here exactly as there (with the
+    grid's ``params["sample_spacing_m"]``).
+
+    Parameters
+    ----------
+    terrain : object with ``height(x, y)``
+        Optionally ``ground_height`` and ``catalogue`` (see :func:`ground_truth`).
+    x, y : array_like
+        Footprint centres (m, terrain frame), broadcast to one shape.
+    lander : LanderSpec or its dict, optional
+        Defaults to ``LanderSpec()``.
+    sample_spacing_m : float, optional
+        Footprint sample lattice spacing ``s`` (m), in ``(0, D_f / 6]``;
+        default ``D_f / 6`` (29 samples per footprint).
+
+    Returns
+    -------
+    dict of arrays shaped like the broadcast ``x, y``
+        ``safe`` (bool, no cause fails), ``slope``, ``roughness``, ``rock``,
+        ``crater`` (bool, True = unsafe by that cause); ``slope_deg`` (plane
+        inclination, deg), ``roughness_m`` (RMS plane residual, m),
+        ``rock_height_m`` (tallest catalogued rock touching the footprint, m,
+        0 if none).
+    """
+    lander = LanderSpec.coerce(lander)
+    fit = _sample_fit(lander, sample_spacing_m)
+    x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+    shape = x.shape
+    px, py = x.ravel(), y.ravel()
+    slope, rough = _fit_points(_surface(terrain), fit, px, py)
+    return _position_result(terrain, lander, px, py, slope, rough, shape)
+
+
+def safety_raster(terrain, x0: float, y0: float, spacing: float, nx: int, ny: int,
+                  lander: LanderSpec | None = None, *,
+                  sample_spacing_m: float | None = None) -> dict[str, np.ndarray]:
+    """:func:`position_safety` on the raster ``x0 + i * spacing``, ``y0 + j * spacing``.
+
+    Arrays are ``(ny, nx)``, row ``j`` at ``y0 + j * spacing`` (south first),
+    column ``i`` at ``x0 + i * spacing``. When ``spacing`` is a whole multiple
+    of the sample spacing, the footprints share one tensor lattice of height
+    samples (fast: a 200 x 200 raster at 0.67 m is a 0.4 Mpx height grid);
+    otherwise each position is sampled on its own. Same values as
+    :func:`position_safety` at those positions either way.
+    """
+    lander = LanderSpec.coerce(lander)
+    fit = _sample_fit(lander, sample_spacing_m)
+    nx, ny, spacing = int(nx), int(ny), float(spacing)
+    if nx < 1 or ny < 1:
+        raise ConfigError(f"nx, ny = {nx}, {ny}: expected integers >= 1")
+    if not (math.isfinite(spacing) and spacing > 0):
+        raise ConfigError(f"spacing = {spacing!r}: expected a number > 0 (m)")
+    px = float(x0) + np.arange(nx) * spacing
+    py = float(y0) + np.arange(ny) * spacing
+    x = np.broadcast_to(px[None, :], (ny, nx)).ravel()
+    y = np.broadcast_to(py[:, None], (ny, nx)).ravel()
+    surface = _surface(terrain)
+    n = round(spacing / fit.s)
+    if n >= 1 and abs(spacing / fit.s - n) < 1e-9:
+        slope, rough = (a.ravel() for a in _fit_lattice(surface, fit, px, py, n))
+    else:
+        slope, rough = _fit_points(surface, fit, x, y)
+    return _position_result(terrain, lander, x, y, slope, rough, (ny, nx))
