@@ -12,6 +12,9 @@
   and the paths.
 * ``landsafe assess SAMPLE_DIR --model MODEL.json``: one frame through the
   onboard pipeline; per-engine map summaries and the safest cells.
+* ``landsafe land DATASET_OR_RECIPE --landings N --out DIR``: Monte Carlo landings
+  guided by each engine and fusion against the baselines, closed-loop checks,
+  landing.json, figures and a report.
 """
 
 from __future__ import annotations
@@ -69,6 +72,33 @@ def _cmd_assess(args) -> int:
     for line in assess_sample(args.sample, args.model, top=args.top)["lines"]:
         print(line)
     return 0
+
+
+def _cmd_land(args) -> int:
+    from landsafe.datasets.evaluation.landing import LandingPolicy, land, summary_lines
+
+    policy = LandingPolicy(nav_sigma_m=args.nav_sigma, dispersion_sigma_m=args.dispersion,
+                           margin_k=args.margin_k, tolerance=args.tolerance)
+    res = land(args.source, args.out, model=args.model, scores=args.engine,
+               landings=args.landings, split=args.split, policy=policy,
+               closed_loop_descents=args.closed_loop, closed_loop_scores=args.closed_loop_engine,
+               workers=args.workers, seed=args.seed, figures=not args.no_figures,
+               progress=not args.quiet)
+    for line in summary_lines(res["summary"]):
+        print(line)
+    print(f"wrote {res['written']['json']}")
+    print(f"report: {Path(res['written']['html']).resolve()}")
+    return 0
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"{v} is out of range: expected a finite number >= 0")
+    return v
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -130,3 +160,45 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", required=True, help="model JSON from landsafe train")
     p.add_argument("--top", type=positive_int, default=3, help="how many safest cells to list")
     p.set_defaults(func=_cmd_assess)
+
+    from landsafe.datasets.evaluation.landing import LANDING_SCORES
+
+    p = sub.add_parser("land", help="Monte Carlo landings guided by each engine and fusion",
+                       description="Fly the test descents through the onboard chain: a map "
+                       "accumulated over the frames, site selection and divert in every tier; "
+                       "N landings with navigation error and touchdown dispersion drawn per "
+                       "landing; success = the true footprint at touchdown is safe. Compares "
+                       "each engine and fusion with no avoidance, a random reachable site and "
+                       "the true map. A recipe is built into OUT/dataset and trained first.")
+    p.add_argument("source", help="dataset folder, or a recipe (shipped name or TOML file)")
+    p.add_argument("--out", required=True, help="results folder (landing.json, figures, report)")
+    p.add_argument("--model", default=None,
+                   help="model JSON (default: OUT/model.json, trained when missing)")
+    p.add_argument("--engine", nargs="+", choices=LANDING_SCORES, default=None, metavar="SCORE",
+                   help="guiding scores (default: all of " + ", ".join(LANDING_SCORES) + ")")
+    p.add_argument("--landings", type=positive_int, default=1000,
+                   help="landings in all (spread evenly over the descents; default 1000)")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"))
+    p.add_argument("--closed-loop", type=non_negative_int, default=0, metavar="K",
+                   help="also fly the first K descents closed loop (rendered after every "
+                   "divert) and compare with the Monte Carlo (default 0)")
+    p.add_argument("--closed-loop-engine", nargs="+", choices=LANDING_SCORES, default=["veto"],
+                   metavar="SCORE", help="guiding scores of the closed-loop runs (default veto)")
+    p.add_argument("--nav-sigma", type=_non_negative_float, default=None, metavar="M",
+                   help="per-axis navigation error at touchdown, m (default: the descent "
+                   "spec's at the last frame's altitude)")
+    p.add_argument("--dispersion", type=_non_negative_float, default=0.5, metavar="M",
+                   help="per-axis touchdown dispersion, m (default 0.5)")
+    p.add_argument("--margin-k", type=_non_negative_float, default=2.45,
+                   help="site margin in combined sigmas (default 2.45: 95 %% of a 2-D Gaussian)")
+    p.add_argument("--tolerance", type=_non_negative_float, nargs=3, default=[0.2, 0.1, 0.05],
+                   metavar=("T1", "T2", "T3"),
+                   help="per tier: divert to the site nearest the current target among those "
+                   "within this much of the best site safety in the envelope (default 0.2 "
+                   "0.1 0.05)")
+    p.add_argument("--workers", type=non_negative_int, default=2,
+                   help="render processes when a recipe is built (default 2)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the draws")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_land)
