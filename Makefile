@@ -13,7 +13,7 @@ DATASET := $(OUT)/datasets/$(RECIPE)
 MODEL   := $(OUT)/models/$(RECIPE).json
 RESULTS := $(OUT)/results/$(RECIPE)
 
-.PHONY: all setup dataset train evaluate report preview bench test lint clean
+.PHONY: all setup dataset train evaluate report preview bench land test lint clean
 
 all: report
 	@$(BIN)/landsafe report $(RESULTS) --print-table
@@ -45,6 +45,13 @@ report: evaluate
 
 bench: $(STAMP)
 	$(BIN)/landsafe bench --out $(OUT)/bench.json
+
+LAND_RECIPE ?= landing
+LANDINGS    ?= 1000
+CLOSED_LOOP ?= 4
+land: $(STAMP)
+	$(BIN)/landsafe land $(LAND_RECIPE) --out $(OUT)/landing/$(LAND_RECIPE) \
+		--landings $(LANDINGS) --closed-loop $(CLOSED_LOOP) --workers $(WORKERS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
