@@ -73,7 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     b = dsub.add_parser("build", help="render a dataset from a recipe (resumable)",
                         description="Render every missing sample of RECIPE into --out; "
                         "rerun to resume after a crash or Ctrl-C.")
-    b.add_argument("recipe", help="recipe TOML path or a shipped recipe name (small, paper)")
+    b.add_argument("recipe",
+                   help="recipe TOML path or a shipped recipe name (small, paper, landing)")
     b.add_argument("--out", help="dataset folder (default build/datasets/<recipe name>)")
     b.add_argument("--workers", type=non_negative_int, default=2,
                    help="local worker processes (0: render in this process; default 2)")

@@ -34,7 +34,7 @@ default would be meaningless; see the dataclasses for defaults and ranges)::
     cells = 32                       # safety-grid cells per side (frame_grid)
 
 :func:`load_recipe` accepts a path or the name of a shipped recipe
-(``small``, ``paper``). Everything that can be checked without rendering is
+(``small``, ``paper``, ``landing``). Everything that can be checked without rendering is
 checked on load: unknown keys, negative counts, ranges with lo > hi, frame
 altitudes above the trajectory top, and the pass-through tables against the
 terrain and render dataclasses that consume them (:func:`check_recipe`).
@@ -378,7 +378,7 @@ def load_recipe(source: str | Path, *, seed: int | None = None) -> Recipe:
     Parameters
     ----------
     source : str or Path
-        A ``.toml`` path, or the name of a shipped recipe (``small``, ``paper``).
+        A ``.toml`` path, or the name of a shipped recipe (``small``, ``paper``, ``landing``).
     seed : int, optional
         Override the recipe's root seed.
     """

@@ -20,6 +20,7 @@ module              what it holds
 ``aggregate``       metrics per engine and tier, site success, sensor agreement
 ``faults``          failed and degraded sensors, and what they change
 ``truth_scores``    registration error, crater and rock detectors vs the catalogue
+``landing_targets`` true safety around a recipe's planned touchdown targets
 ``metrics``         the scoring functions (ROC-AUC, false-safe rate, calibration...)
 ``claims``          the paper's qualitative claims checked with numbers
 ``report``          :func:`write_report` (``landsafe report``): HTML and Markdown
