@@ -75,7 +75,8 @@ def _cmd_assess(args) -> int:
 
 
 def _cmd_land(args) -> int:
-    from landsafe.datasets.evaluation.landing import LandingPolicy, land, summary_lines
+    from landsafe.datasets.evaluation.land import land, summary_lines
+    from landsafe.datasets.evaluation.landing import LandingPolicy
 
     policy = LandingPolicy(nav_sigma_m=args.nav_sigma, dispersion_sigma_m=args.dispersion,
                            margin_k=args.margin_k, tolerance=args.tolerance)

@@ -232,7 +232,9 @@ def wilson_interval(successes: int, n: int, z: float = _Z95) -> tuple[float, flo
     den = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    lo, hi = max(0.0, centre - half), min(1.0, centre + half)
+    # the interval holds p exactly; keep rounding from putting p outside at 0 or 1
+    return (min(lo, p), max(hi, p))
 
 
 def success_interval(outcomes_by_group: Sequence[np.ndarray], *, n_boot: int = 2000,
@@ -616,74 +618,3 @@ def closed_loop_check(dataset_dir, model_path, result: dict, *, descents: int,
                    "the same touchdown error draws as the Monte Carlo's for each descent.")
     return out
 
-
-def land(source, out_dir, *, model=None, scores: Sequence[str] | None = None,
-         landings: int = 1000, split: str = "test", policy: LandingPolicy | None = None,
-         closed_loop_descents: int = 0, closed_loop_scores: Sequence[str] = ("veto",),
-         workers: int = 2, seed: int = 0, figures: bool = True,
-         progress: bool = True) -> dict:
-    """``landsafe land``: Monte Carlo landings (and closed-loop checks) on a dataset.
-
-    ``source`` is a dataset folder, or a recipe (shipped name or TOML path): the
-    dataset is then built into ``OUT/dataset`` (resumable) and, without ``model``,
-    the model trained into ``OUT/model.json``.
-    """
-    from pathlib import Path
-
-    from landsafe.datasets.evaluation.landing_report import write_landing
-
-    out_dir = Path(out_dir)
-    src = Path(str(source))
-    if (src / "manifest.jsonl").is_file() or (src / "recipe.toml").is_file():
-        dataset = src
-    else:
-        from landsafe.datasets.build import build
-        from landsafe.datasets.recipe import load_recipe
-
-        recipe = load_recipe(str(source))
-        dataset = out_dir / "dataset"
-        report = build(recipe, dataset, workers=workers, show_progress=progress)
-        if report.failed:
-            raise ConfigError(f"{dataset}: {report.failed} samples failed to render; see the "
-                              "build output")
-    if model is None:
-        from landsafe.datasets.evaluation.train import train
-
-        model = out_dir / "model.json"
-        if not Path(model).is_file():
-            out_dir.mkdir(parents=True, exist_ok=True)
-            train(dataset, model, progress=progress)
-    result = monte_carlo(dataset, model, landings=landings, split=split, scores=scores,
-                         policy=policy, seed=seed, progress=progress)
-    if closed_loop_descents:
-        bad = [s for s in closed_loop_scores if s not in result["summary"]["success"]]
-        if bad:
-            raise ConfigError(f"--closed-loop-engine {bad[0]!r}: expected one of the guiding "
-                              "scores of this run")
-        result["summary"]["closed_loop"] = closed_loop_check(
-            dataset, model, result, descents=closed_loop_descents, scores=closed_loop_scores,
-            policy=policy, seed=seed, progress=progress)
-    written = write_landing(out_dir, result, figures=figures)
-    result["written"] = written
-    return result
-
-
-def summary_lines(summary: dict) -> list[str]:
-    """The printable landing-success table of a run."""
-    lines = [f"{summary['landings']} landings over {summary['descents']} descents "
-             f"({summary['split']} split); success = true footprint at touchdown safe"]
-    for name, e in summary["success"].items():
-        lines.append(f"  {name:<11s} {100 * e['success']:6.1f} %  95 % CI "
-                     f"[{100 * e['ci'][0]:.1f}, {100 * e['ci'][1]:.1f}] (descents)")
-    cl = summary.get("closed_loop")
-    if cl:
-        for name, e in cl["by_score"].items():
-            c, m = e["closed_loop"], e["monte_carlo"]
-            lines.append(f"  closed loop {name}: {100 * c['success']:.1f} % "
-                         f"[{100 * c['ci'][0]:.1f}, {100 * c['ci'][1]:.1f}] against Monte Carlo "
-                         f"{100 * m['success']:.1f} % on the same {c['descents']} descents")
-    t = summary.get("timings", {})
-    if t:
-        lines.append(f"  {t.get('landings_per_s', 0):.1f} landings/s overall "
-                     f"({t.get('total_s', 0):.0f} s, onboard chain included)")
-    return lines
