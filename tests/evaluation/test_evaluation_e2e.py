@@ -274,3 +274,27 @@ def test_altered_true_pose_leaves_scores_unchanged(run, tmp_path):
         break
     else:
         pytest.fail("no tier-3 test frame")
+
+
+def test_land_monte_carlo_and_closed_loop(run):
+    """``landsafe land`` on the tiny dataset: every guiding score and baseline gets a success
+    rate with intervals, the closed loop re-renders after each divert, the report embeds the
+    figures."""
+    out = run["root"] / "landing"
+    assert main(["land", str(run["dataset"]), "--model", str(run["model"]), "--out", str(out),
+                 "--landings", "60", "--closed-loop", "1", "--quiet"]) == 0
+    summary = json.loads((out / "landing.json").read_text())
+    assert summary["landings"] >= 60 and summary["descents"] == 1
+    for name in (*SCORES, "veto", "none", "random", "truth"):
+        e = summary["success"][name]
+        assert 0.0 <= e["success"] <= 1.0
+        assert e["ci"][0] <= e["success"] <= e["ci"][1]
+        assert e["wilson"][0] <= e["success"] <= e["wilson"][1]
+    cl = summary["closed_loop"]["by_score"]["veto"]
+    assert cl["closed_loop"]["n"] == summary["landings_per_descent"]
+    # the temporal table has an entry for every tier that had frames with both classes
+    assert set(summary["temporal"]["veto"]) <= {"1", "2", "3"}
+    html = (out / "report.html").read_text()
+    imgs = embedded_images(html)
+    assert len(imgs) == 3 and all(s.startswith("data:image/png;base64,") for s in imgs)
+    assert "Closed loop against the Monte Carlo" in html
