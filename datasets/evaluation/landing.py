@@ -56,7 +56,7 @@ from landsafe.render.descent import DescentSpec
 from landsafe.terrain.config import ConfigError
 from landsafe.terrain.grid import SafetyGrid
 from landsafe.terrain.lander import LanderSpec
-from landsafe.terrain.truth import ground_truth, position_safety
+from landsafe.terrain.truth import position_safety
 
 __all__ = [
     "LANDING_SCORES",
@@ -187,10 +187,28 @@ def query_grid(centre_xy, reach_m: float, margin_m: float, cell_m: float) -> Saf
     return SafetyGrid(x0=x0, y0=y0, cell=float(cell_m), nx=n, ny=n)
 
 
+#: At most this many landing positions per cell axis for the true map (tier-1 cells).
+TRUTH_POSITIONS_PER_AXIS = 8
+
+
 def truth_scores(terrain, grid: SafetyGrid, lander: LanderSpec) -> np.ndarray:
-    """The true map the ``truth`` baseline guides by: each cell's safe-area fraction."""
-    gt = ground_truth(terrain, grid, lander)
-    return np.asarray(gt.safe_fraction, float)
+    """The true map the ``truth`` baseline guides by: each cell's safe-area fraction.
+
+    The positions are :func:`~landsafe.terrain.truth.ground_truth`'s lattice, ``m =
+    ceil(cell / R_f)`` per axis at ``(k + 1/2) cell / m`` (the same fraction as the
+    labels for cells up to ``8 R_f``), capped at :data:`TRUTH_POSITIONS_PER_AXIS`
+    for larger cells, where it is a 64-position estimate: the guidance needs the
+    ranking of coarse cells, not the labels' 0.02 standard error.
+    """
+    lander = LanderSpec.coerce(lander)
+    m = int(min(max(1, math.ceil(grid.cell / (0.5 * lander.footprint_diameter_m) - 1e-9)),
+                TRUTH_POSITIONS_PER_AXIS))
+    off = (np.arange(m) + 0.5) * grid.cell / m
+    x = (grid.x0 + np.arange(grid.nx)[:, None] * grid.cell + off[None, :]).ravel()
+    y = (grid.y0 + np.arange(grid.ny)[:, None] * grid.cell + off[None, :]).ravel()
+    xx, yy = np.meshgrid(x, y)
+    safe = np.asarray(position_safety(terrain, xx, yy, lander)["safe"], float)
+    return safe.reshape(grid.ny, m, grid.nx, m).mean(axis=(1, 3))
 
 
 def decide(scores: np.ndarray, grid: SafetyGrid, current_xy, *, reach_m: float,
@@ -408,9 +426,11 @@ def draw_landings(run: DescentRun, *, terrain, spec: DescentSpec, lander: Lander
     sites = {name: np.asarray(xy, float)[None, :] for name, xy in run.committed.items()}
     sites["none"] = run.planned[None, :]
     sites["random"] = random_sites(run.planned, run.random_reach_m, n, rng)
-    for name, site in sites.items():
-        pts = site + err
-        out[name] = {"touchdown": pts, "safe": landing_outcomes(terrain, pts, lander)}
+    names = list(sites)
+    pts = np.concatenate([sites[k] + err for k in names])  # one truth call for all targets
+    safe = landing_outcomes(terrain, pts, lander).reshape(len(names), n)
+    for k, name in enumerate(names):
+        out[name] = {"touchdown": pts[k * n:(k + 1) * n], "safe": safe[k]}
     return out
 
 

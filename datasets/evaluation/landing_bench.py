@@ -1,72 +1,100 @@
-"""Landing throughput (``make bench``): decision-level landings per second.
+"""Landing throughput (``make bench``): landings per second of the decision-level loop.
 
-A Monte Carlo landing costs, per descent, the onboard chain on each frame (its
-time is the pipeline's, measured by the fusion benchmarks and recorded by
-``landsafe land`` in ``landing.json``), one guidance decision per frame and
-guiding score, and per landing one true-footprint judgement per target. This
-benchmark times the last two on a procedural rock field (real truth, a
-tier-3 map of 1 m cells over a 40 m divert envelope):
+A Monte Carlo landing over a rendered descent costs, per descent, the onboard
+chain on each frame (the pipeline's time: the fusion benchmarks measure it and
+``landsafe land`` records it in ``landing.json``), and then the part measured
+here, on a real terrain of the ``landing`` recipe (10^5 rocks, craters, relief):
 
-* ``decide``: one guidance decision (site safety over the envelope + selection);
-* ``outcomes_per_landing``: judging 12 touchdowns (9 guiding scores and 3
-  baselines) of one landing;
-* ``landings_per_s``: landings of one descent per second when every score
-  decides once per frame for 8 frames and the draws are judged in batches of
-  1000 (the ``landsafe land`` loop without the onboard chain).
+* per frame: the world-fixed map updated with the frame's scores, and one
+  guidance decision per guiding score (9) and for the true map;
+* per descent: the touchdowns of every landing judged against the true
+  footprint (12 targets per landing: 9 scores and 3 baselines).
+
+The frames are six nadir frame grids (32 cells of 64 m to 1 m, the landing
+recipe's tiers) with scores from the truth plus noise; ``landings_per_s`` counts
+``landings`` landings of one descent over the time of one descent's decisions
+and draws (median of ``repeat`` runs).
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
 from landsafe.datasets.evaluation.landing import (
     LANDING_SCORES,
+    DescentRun,
     LandingPolicy,
-    decide,
-    landing_outcomes,
-    query_grid,
+    draw_landings,
+    guide_step,
     truth_scores,
 )
-from landsafe.terrain import AnalyticTerrain, LanderSpec, Rock
-from landsafe.terrain.timing import median_time
+from landsafe.datasets.evaluation.landing_targets import descent_tasks, recipe_terrain
+from landsafe.datasets.recipe import descent_params, lander_spec, load_recipe
+from landsafe.fusion.features import FeatureSet
+from landsafe.fusion.pipeline import OnboardPipeline, PipelineOutput
+from landsafe.fusion.temporal import SafetyMap
+from landsafe.render.descent import DescentSpec
+from landsafe.terrain.grid import SafetyGrid
 
 __all__ = ["BENCHMARKS", "landing_throughput"]
 
-
-def _field(seed: int = 0, n: int = 4000, side: float = 200.0) -> AnalyticTerrain:
-    rng = np.random.default_rng(seed)
-    xy = rng.uniform(-side / 2, side / 2, size=(n, 2))
-    d = rng.uniform(0.2, 1.2, size=n)
-    rocks = [Rock(x=float(x), y=float(y), diameter=float(di), height=float(0.6 * di))
-             for (x, y), di in zip(xy, d, strict=True)]
-    return AnalyticTerrain(z0=0.0, slope_deg=3.0, rocks=rocks)
+#: (altitude m, tier, cell m) of the benchmark's frames.
+FRAMES = ((8500.0, 1, 64.0), (4000.0, 2, 16.0), (1200.0, 2, 8.0), (600.0, 3, 4.0),
+          (300.0, 3, 2.0), (150.0, 3, 1.0))
 
 
-def landing_throughput(*, landings: int = 1000, frames: int = 8, repeat: int = 3) -> dict:
-    terrain = _field()
-    lander = LanderSpec()
+def _output(terrain, grid, lander, tier, rng) -> PipelineOutput:
+    truth = truth_scores(terrain, grid, lander)
+    obs = np.ones(grid.shape, bool)
+    fs = FeatureSet(features={}, aux={}, observed=obs, observed_by={}, tier=tier, grid=grid)
+
+    def noisy():
+        return np.clip(truth + rng.normal(0.0, 0.15, grid.shape), 0.01, 0.99)
+
+    scores = {"fuzzy": noisy(), "bayes": noisy(), "evidential": noisy(), "ceiling": noisy()}
+    return PipelineOutput(tier, fs, scores, {"m_theta": np.full(grid.shape, 0.2)})
+
+
+def landing_throughput(*, landings: int = 1000, repeat: int = 3) -> dict:
+    recipe = load_recipe("landing")
+    task = descent_tasks(recipe, "test")[0]
+    terrain = recipe_terrain(recipe, task)
+    lander = lander_spec(recipe)
+    spec = DescentSpec.from_mapping(descent_params(recipe))
     policy = LandingPolicy()
-    rng = np.random.default_rng(1)
-    grid = query_grid((0.0, 0.0), 40.0, 2.0, 1.0)
-    scores = np.clip(truth_scores(terrain, grid, lander)
-                     + rng.normal(0, 0.1, size=grid.shape), 0, 1)
-    targets = len(LANDING_SCORES) + 3
-    pts = rng.normal(0.0, 1.2, size=(landings * targets, 2))
-
-    def one_decision():
-        decide(scores, grid, (0.0, 0.0), reach_m=40.0, margin_m=2.9, lander=lander,
-               policy=policy)
-
-    def outcomes():
-        landing_outcomes(terrain, pts, lander)
-
-    t_dec = median_time(one_decision, repeat=repeat)
-    t_out = median_time(outcomes, repeat=repeat)
-    per_descent = t_dec["median_s"] * frames * len(LANDING_SCORES) + t_out["median_s"]
-    return {"decide_median_s": t_dec["median_s"],
-            "outcomes_per_landing_s": t_out["median_s"] / landings,
-            "landings_per_s": landings / per_descent,
-            "landings": landings, "frames": frames, "targets_per_landing": targets,
+    pipeline = OnboardPipeline.default()
+    rng = np.random.default_rng(0)
+    outputs = []
+    for alt, tier, cell in FRAMES:
+        half = 16 * cell
+        grid = SafetyGrid(x0=-half, y0=-half, cell=cell, nx=32, ny=32)
+        outputs.append((alt, tier, grid, _output(terrain, grid, lander, tier, rng)))
+    runs, decide_s, draw_s = [], [], []
+    for _ in range(repeat):
+        run = DescentRun(key="bench", planned=np.zeros(2))
+        run.random_reach_m = spec.divert_reach_m(FRAMES[0][0])
+        smap = SafetyMap.from_pipeline(pipeline)
+        t0 = time.perf_counter()
+        for alt, tier, grid, out in outputs:
+            smap.update(out, grid)
+            run.frames.append({"altitude_m": alt, "tier": tier, "cell_m": grid.cell})
+            guide_step(run, smap, terrain=terrain, spec=spec, altitude_m=alt, cell_m=grid.cell,
+                       lander=lander, policy=policy, scores=LANDING_SCORES, tier=tier)
+        t1 = time.perf_counter()
+        draw_landings(run, terrain=terrain, spec=spec, lander=lander, policy=policy,
+                      n=landings, rng=np.random.default_rng(1))
+        t2 = time.perf_counter()
+        decide_s.append(t1 - t0)
+        draw_s.append(t2 - t1)
+        runs.append(t2 - t0)
+    med = float(np.median(runs))
+    return {"descent_decisions_median_s": float(np.median(decide_s)),
+            "draws_median_s": float(np.median(draw_s)),
+            "landings": landings, "landings_per_s": landings / med,
+            "draw_landings_per_s": landings / float(np.median(draw_s)),
+            "frames": len(FRAMES), "guiding_scores": len(LANDING_SCORES),
             "rocks": len(terrain.catalogue.rocks)}
 
 

@@ -162,3 +162,14 @@ def test_policy_rejects_bad_values():
         LandingPolicy(dispersion_sigma_m=-1.0)
     with pytest.raises(ConfigError, match="nav_sigma_m"):
         LandingPolicy(nav_sigma_m=math.nan)
+
+
+@pytest.mark.parametrize("cell", [1.0, 4.0, 16.0])
+def test_true_map_is_the_labels_safe_fraction(field, cell):
+    from landsafe.terrain import SafetyGrid
+    from landsafe.terrain.truth import ground_truth
+
+    grid = SafetyGrid(x0=PATCH[0] + 7.5 - 4 * cell, y0=PATCH[1] - 4 * cell, cell=cell, nx=8, ny=8)
+    want = ground_truth(field, grid, LANDER).safe_fraction
+    np.testing.assert_allclose(truth_scores(field, grid, LANDER), want, atol=1e-12)
+    assert 0.0 < want.mean() < 1.0
