@@ -48,10 +48,11 @@ bench: $(STAMP)
 
 LAND_RECIPE ?= landing
 LANDINGS    ?= 1000
-CLOSED_LOOP ?= 4
+CLOSED_LOOP ?= 18
 land: $(STAMP)
 	$(BIN)/landsafe land $(LAND_RECIPE) --out $(OUT)/landing/$(LAND_RECIPE) \
-		--landings $(LANDINGS) --closed-loop $(CLOSED_LOOP) --workers $(WORKERS)
+		--landings $(LANDINGS) --closed-loop $(CLOSED_LOOP) --closed-loop-engine veto \
+		--workers $(WORKERS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from landsafe.datasets.evaluation.landing import (
+    LANDING_SCORES,
     LandingPolicy,
     closed_loop_check,
     monte_carlo,
@@ -32,6 +33,11 @@ def land(source, out_dir, *, model=None, scores: Sequence[str] | None = None,
     the model trained into ``OUT/model.json``.
     """
     out_dir = Path(out_dir)
+    guiding = tuple(scores or LANDING_SCORES)
+    bad = [s for s in closed_loop_scores if s not in guiding]
+    if closed_loop_descents and bad:
+        raise ConfigError(f"--closed-loop-engine {bad[0]!r}: expected one of the guiding "
+                          f"scores of this run ({', '.join(guiding)})")
     src = Path(str(source))
     if (src / "manifest.jsonl").is_file() or (src / "recipe.toml").is_file():
         dataset = src
@@ -55,13 +61,11 @@ def land(source, out_dir, *, model=None, scores: Sequence[str] | None = None,
     result = monte_carlo(dataset, model, landings=landings, split=split, scores=scores,
                          policy=policy, seed=seed, progress=progress)
     if closed_loop_descents:
-        bad = [s for s in closed_loop_scores if s not in result["summary"]["success"]]
-        if bad:
-            raise ConfigError(f"--closed-loop-engine {bad[0]!r}: expected one of the guiding "
-                              "scores of this run")
-        result["summary"]["closed_loop"] = closed_loop_check(
+        cl = closed_loop_check(
             dataset, model, result, descents=closed_loop_descents, scores=closed_loop_scores,
             policy=policy, seed=seed, progress=progress)
+        result["closed_loop_runs"] = cl.pop("runs")
+        result["summary"]["closed_loop"] = cl
     written = write_landing(out_dir, result, figures=figures)
     result["written"] = written
     return result

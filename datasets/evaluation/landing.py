@@ -166,6 +166,8 @@ class DescentRun:
     terrain: object = None
     lander: LanderSpec | None = None
     spec: DescentSpec | None = None
+    first_frame: dict = field(default_factory=dict)
+    """``{sample id: (PipelineOutput, grid)}`` of the first frame (for the closed loop)."""
     landings: dict = field(default_factory=dict)
     """``{target name: {"touchdown": (n, 2), "safe": (n,) bool}}`` once drawn."""
 
@@ -435,7 +437,7 @@ def draw_landings(run: DescentRun, *, terrain, spec: DescentSpec, lander: Lander
 
 
 def closed_loop(recipe, terrain_index: int, descent_index: int, pipeline, *, score: str,
-                policy: LandingPolicy, scores_for_auc: Sequence[str] = ()) -> DescentRun:
+                policy: LandingPolicy, rendered: Mapping | None = None) -> DescentRun:
     """One closed-loop descent: render, assess, map, decide, re-plan, frame after frame.
 
     The descent is the one the dataset builder renders for ``(terrain_index,
@@ -443,7 +445,9 @@ def closed_loop(recipe, terrain_index: int, descent_index: int, pipeline, *, sco
     the target chosen by ``score`` re-plans the trajectory
     (:meth:`~landsafe.render.descent.Descent.retarget`) and the next frame is
     rendered from the diverted path. Only ``score`` guides; the recorded
-    committed target is ``run.targets[score][-1]``.
+    committed target is ``run.targets[score][-1]``. ``rendered`` maps sample ids to
+    ``(PipelineOutput, grid)`` of the dataset's own frames: frames flown before any
+    re-plan are those frames exactly and are taken from there.
     """
     from landsafe.datasets.plan import plan_samples
     from landsafe.datasets.renderer import MitsubaRenderer
@@ -468,9 +472,16 @@ def closed_loop(recipe, terrain_index: int, descent_index: int, pipeline, *, sco
     safety_map = SafetyMap.from_pipeline(pipeline)
     for task in tasks:
         frame = descent.frames[task.frame]
-        obs = render_frame(terrain, frame, renderer.rig, sun, seed=task.stream("frame").sequence)
-        grid = frame_grid(obs.meta, cells=recipe.grid.cells)
-        out = pipeline.run(obs.onboard(), obs.meta, grid, lander)
+        stored = (rendered or {}).get(task.sample_id)
+        if stored is not None and not descent.retargets:
+            # nothing decided yet: the frame is the dataset's, rendered from the same pose
+            # with the same seeds, so its stored output is reused instead of re-rendered
+            out, grid = stored
+        else:
+            obs = render_frame(terrain, frame, renderer.rig, sun,
+                               seed=task.stream("frame").sequence)
+            grid = frame_grid(obs.meta, cells=recipe.grid.cells)
+            out = pipeline.run(obs.onboard(), obs.meta, grid, lander)
         safety_map.update(out, grid, time_s=float(frame.time))
         run.frames.append({"sample": task.sample_id, "altitude_m": float(frame.altitude),
                            "tier": int(out.tier), "cell_m": float(grid.cell),
@@ -550,8 +561,11 @@ def monte_carlo(dataset_dir, model_path, *, landings: int = 1000, split: str = "
                                     "terrain to judge touchdowns on ({})".format(notes[-1]))
             lander = frames[0].lander
             t = time.perf_counter()
+            outputs: dict = {}
             run = run_descent(frames, pipeline, terrain=terrain, lander=lander, policy=policy,
-                              scores=scores)
+                              scores=scores, outputs=outputs)
+            first = frames[0]
+            run.first_frame = {first.id: (outputs[first.id], first.grid)}
             timings["pipeline_and_map_s"] += time.perf_counter() - t
             t = time.perf_counter()
             rng = np.random.default_rng([int(seed), k])
@@ -607,6 +621,7 @@ def closed_loop_check(dataset_dir, model_path, result: dict, *, descents: int,
     per = int(result["summary"]["landings_per_descent"])
     by_score: dict = {}
     t0 = time.perf_counter()
+    cl_runs: list = []
     with progress_bar(progress) as bar:
         task = bar.add_task("closed loop: render, assess, divert", total=len(runs) * len(scores))
         for run in runs:
@@ -614,12 +629,16 @@ def closed_loop_check(dataset_dir, model_path, result: dict, *, descents: int,
             k = keys.index(run.key)
             for name in scores:
                 cl = closed_loop(recipe, int(terrain_id.lstrip("t")), int(descent), pipeline,
-                                 score=name, policy=policy)
+                                 score=name, policy=policy,
+                                 rendered=run.first_frame)
                 rng = np.random.default_rng([int(seed), k])
                 alt = cl.frames[-1]["altitude_m"]
                 err = rng.normal(0.0, policy.sigma(cl.spec, alt), size=(per, 2))
                 pts = np.asarray(cl.targets[name][-1], float)[None, :] + err
                 safe = landing_outcomes(cl.terrain, pts, cl.lander)
+                cl.landings = {name: {"touchdown": pts, "safe": safe},
+                               **{b: run.landings[b] for b in BASELINES}}
+                cl_runs.append(cl)
                 e = by_score.setdefault(name, {"closed_loop": [], "monte_carlo": [],
                                                "divert_m": []})
                 e["closed_loop"].append(safe)
@@ -627,12 +646,19 @@ def closed_loop_check(dataset_dir, model_path, result: dict, *, descents: int,
                 e["divert_m"].append(float(np.hypot(*(np.asarray(cl.targets[name][-1])
                                                       - cl.planned))))
                 bar.advance(task)
-    out = {"descents": len(runs), "seconds": time.perf_counter() - t0, "by_score": {}}
+    out = {"descents": len(runs), "seconds": time.perf_counter() - t0, "by_score": {},
+           "baselines": {b: success_interval([r.landings[b]["safe"] for r in runs],
+                                             n_boot=n_boot, seed=seed) for b in BASELINES}}
     for name, e in by_score.items():
+        c = success_interval(e["closed_loop"], n_boot=n_boot, seed=seed)
+        m = success_interval(e["monte_carlo"], n_boot=n_boot, seed=seed)
         out["by_score"][name] = {
-            "closed_loop": success_interval(e["closed_loop"], n_boot=n_boot, seed=seed),
-            "monte_carlo": success_interval(e["monte_carlo"], n_boot=n_boot, seed=seed),
+            "closed_loop": c, "monte_carlo": m,
+            # "the same success within the interval": each inside the other's interval
+            "agrees": bool(c["ci"][0] <= m["success"] <= c["ci"][1]
+                           and m["ci"][0] <= c["success"] <= m["ci"][1]),
             "mean_divert_m": float(np.mean(e["divert_m"]))}
+    out["runs"] = cl_runs  # DescentRun objects; land() moves them out of the summary
     out["note"] = (f"Closed loop: the first {len(runs)} test descents flown again with every "
                    "frame rendered from the trajectory re-planned toward the latest target; "
                    "the same touchdown error draws as the Monte Carlo's for each descent.")

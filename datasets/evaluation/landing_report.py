@@ -63,13 +63,19 @@ def temporal_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
 def closed_loop_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
     cl = summary.get("closed_loop") or {}
     header = ["guided by", "closed loop %", "95 % CI", "Monte Carlo, same descents %",
-              "95 % CI", "descents"]
+              "95 % CI", "agree", "mean divert m", "landings", "descents"]
     rows = []
     for name, e in (cl.get("by_score") or {}).items():
         c, m = e["closed_loop"], e["monte_carlo"]
         rows.append([name, _pct(c["success"]), f"[{_pct(c['ci'][0])}, {_pct(c['ci'][1])}]",
                      _pct(m["success"]), f"[{_pct(m['ci'][0])}, {_pct(m['ci'][1])}]",
+                     "yes" if e.get("agrees") else "no",
+                     f"{e.get('mean_divert_m', math.nan):.1f}", str(c["n"]),
                      str(c["descents"])])
+    for name, e in (cl.get("baselines") or {}).items():
+        rows.append([_BASELINE_LABEL.get(name, name), "", "", _pct(e["success"]),
+                     f"[{_pct(e['ci'][0])}, {_pct(e['ci'][1])}]", "", "", str(e["n"]),
+                     str(e["descents"])])
     return header, rows
 
 
@@ -191,8 +197,15 @@ def write_landing(out_dir, result: dict, *, figures: bool = True, lander=None) -
         fdir.mkdir(exist_ok=True)
         figure_success(fdir / "landing_success.png", summary)
         figs["landing_success"] = "figures/landing_success.png"
-        run = _pick_descent(runs, best)
-        figure_path(fdir / "landing_path.png", run, best, lander or run.lander)
+        cl_runs = result.get("closed_loop_runs") or []
+        if cl_runs:  # the path the lander flew when its views followed its decisions
+            cl_best = max(summary["closed_loop"]["by_score"].items(),
+                          key=lambda kv: kv[1]["closed_loop"]["success"])[0]
+            pool = [r for r in cl_runs if cl_best in r.targets]
+            run, path_score = _pick_descent(pool, cl_best), cl_best
+        else:
+            run, path_score = _pick_descent(runs, best), best
+        figure_path(fdir / "landing_path.png", run, path_score, lander or run.lander)
         figs["landing_path"] = "figures/landing_path.png"
         figure_scatter(fdir / "landing_scatter.png", runs, ["none", best, "truth"])
         figs["landing_scatter"] = "figures/landing_scatter.png"
@@ -218,7 +231,11 @@ def write_landing(out_dir, result: dict, *, figures: bool = True, lander=None) -
              f"</title><style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>",
              f"<p>{html.escape(intro)}</p><h2>Landing success</h2>" + _html_table(sh, sr)]
     if cr:
-        cnote = (summary["closed_loop"].get("note") or "")
+        by = summary["closed_loop"].get("by_score") or {}
+        verdict = " ".join(
+            f"{k}: the Monte Carlo {'reproduces' if e.get('agrees') else 'does NOT reproduce'} "
+            "the closed loop within the intervals." for k, e in by.items())
+        cnote = (summary["closed_loop"].get("note") or "") + " " + verdict
         md += ["## Closed loop against the Monte Carlo", "", cnote, "", _md_table(ch, cr), ""]
         parts.append("<h2>Closed loop against the Monte Carlo</h2>"
                      f"<p>{html.escape(cnote)}</p>" + _html_table(ch, cr))
