@@ -216,6 +216,12 @@ def write_landing(out_dir, result: dict, *, figures: bool = True, lander=None) -
          "frames": r.frames,
          "success": {k: float(v["safe"].mean()) for k, v in r.landings.items()}}
         for r in runs]
+    summary["closed_loop_detail"] = [
+        {"key": r.key, "planned": r.planned.tolist(),
+         "targets": {k: np.asarray(v).tolist() for k, v in r.targets.items()},
+         "frames": r.frames,
+         "success": {k: float(v["safe"].mean()) for k, v in r.landings.items()}}
+        for r in result.get("closed_loop_runs") or []]
     atomic_write_text(out_dir / "landing.json", json.dumps(json_safe(summary), indent=1))
     title = f"landsafe landings: {summary.get('dataset', '')}"
     sh, sr = success_rows(summary)
