@@ -21,7 +21,11 @@ Two ways to run it:
   the navigation knowledge error at touchdown and the touchdown dispersion
   are drawn per landing (Gaussian, per axis) around the committed target.
   Every frame runs through the onboard chain once; the landings of one
-  descent share its map and differ by their draws.
+  descent share its map and differ by their draws. It is valid only while the
+  reused views still see the diverted target: on the ``landing`` recipe, where
+  tier-1/2 diverts of tens of metres leave the reused tier-3 views (centred on
+  the planned target), it commits on coarse evidence and falls 12-27 points
+  below the closed loop (:func:`closed_loop_check` records whether they agree).
 * **Closed loop** (:func:`closed_loop`): the descent is re-planned toward
   each new target (:meth:`Descent.retarget
   <landsafe.render.descent.Descent.retarget>`) and the following frames are
@@ -73,10 +77,10 @@ __all__ = [
 
 #: Onboard scores a landing can be guided by (the engines and the decision fusions).
 LANDING_SCORES = (*ENGINES, "min", "max", "avg", "veto", "learned", "ceiling")
-_Z95 = NormalDist().inv_cdf(0.975)
-_NEAREST = 1e6  # a distance weight under which the nearest acceptable site wins
 #: Baselines: no hazard avoidance, a random reachable site, the true map (upper bound).
 BASELINES = ("none", "random", "truth")
+_Z95 = NormalDist().inv_cdf(0.975)
+_NEAREST = 1e6  # a distance weight under which the nearest acceptable site wins
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,9 @@ class LandingPolicy:
         Per-axis touchdown dispersion of the guidance and control.
     margin_k : float
         The site margin is ``margin_k`` times the combined per-axis sigma (2.45
-        sigma holds 95 % of a circular 2-D Gaussian).
+        sigma holds 95 % of a circular 2-D Gaussian); each decision uses the
+        navigation sigma at its frame's altitude (wide at tier 1, about 1.2 m at
+        150 m).
     tolerance : (float, float, float)
         Per tier 1, 2, 3: the guidance takes the site nearest the current target
         among those whose site safety is within the tier's tolerance of the best in
