@@ -83,19 +83,23 @@ def closed_loop_rows(summary: dict) -> tuple[list[str], list[list[str]]]:
 
 
 def figure_success(path, summary: dict) -> Path:
-    """Landing success with 95 % intervals, guiding scores and baselines."""
+    """Landing success with 95 % intervals: closed-loop runs (green), the decision-level
+    Monte Carlo of every guiding score (blue) and the baselines (grey)."""
     plt = _plt()
-    names = list(summary["success"])
-    vals = np.array([summary["success"][n]["success"] for n in names], float)
-    lo = np.array([summary["success"][n]["ci"][0] for n in names], float)
-    hi = np.array([summary["success"][n]["ci"][1] for n in names], float)
-    fig, ax = plt.subplots(figsize=(7, 0.35 * len(names) + 1.2))
-    y = np.arange(len(names))[::-1]
-    colours = ["#999999" if n in BASELINES else "#3a7bd5" for n in names]
-    ax.barh(y, 100 * vals, color=colours)
+    entries = [(f"{n} (closed loop)", e["closed_loop"], "#1e8449") for n, e in
+               ((summary.get("closed_loop") or {}).get("by_score") or {}).items()]
+    entries += [(_BASELINE_LABEL.get(n, n) if n in BASELINES else f"{n} (Monte Carlo)", e,
+                 "#999999" if n in BASELINES else "#3a7bd5")
+                for n, e in summary["success"].items()]
+    vals = np.array([e["success"] for _, e, _ in entries], float)
+    lo = np.array([e["ci"][0] for _, e, _ in entries], float)
+    hi = np.array([e["ci"][1] for _, e, _ in entries], float)
+    fig, ax = plt.subplots(figsize=(7, 0.35 * len(entries) + 1.2))
+    y = np.arange(len(entries))[::-1]
+    ax.barh(y, 100 * vals, color=[c for _, _, c in entries])
     ax.errorbar(100 * vals, y, xerr=[100 * (vals - lo), 100 * (hi - vals)], fmt="none",
                 ecolor="k", capsize=3, lw=1)
-    ax.set_yticks(y, [_BASELINE_LABEL.get(n, n) for n in names])
+    ax.set_yticks(y, [label for label, _, _ in entries])
     ax.set_xlabel("landing success, % (95 % interval, bootstrap over descents)")
     ax.set_xlim(0, 100)
     ax.set_title(f"{summary['landings']} landings over {summary['descents']} descents")
