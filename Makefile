@@ -51,7 +51,7 @@ LANDINGS    ?= 1000
 CLOSED_LOOP ?= 18
 land: $(STAMP)
 	$(BIN)/landsafe land $(LAND_RECIPE) --out $(OUT)/landing/$(LAND_RECIPE) \
-		--landings $(LANDINGS) --closed-loop $(CLOSED_LOOP) --closed-loop-engine veto \
+		--landings $(LANDINGS) --closed-loop $(CLOSED_LOOP) --closed-loop-engine avg veto \
 		--workers $(WORKERS)
 
 lint: $(STAMP)

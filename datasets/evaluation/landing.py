@@ -24,7 +24,7 @@ Two ways to run it:
   descent share its map and differ by their draws. It is valid only while the
   reused views still see the diverted target: on the ``landing`` recipe, where
   tier-1/2 diverts of tens of metres leave the reused tier-3 views (centred on
-  the planned target), it commits on coarse evidence and falls 12-27 points
+  the planned target), it commits on coarse evidence and falls 12-26 points
   below the closed loop (:func:`closed_loop_check` records whether they agree).
 * **Closed loop** (:func:`closed_loop`): the descent is re-planned toward
   each new target (:meth:`Descent.retarget
