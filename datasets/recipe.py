@@ -174,11 +174,61 @@ class TerrainRecipe:
 
     spec: dict = field(default_factory=dict)
     vary: dict = field(default_factory=dict)
+    #: A real DEM (any GDAL raster: GeoTIFF...) instead of a procedural terrain. A
+    #: relative path is relative to the recipe file. ``spec`` and ``vary`` then hold
+    #: :class:`landsafe.terrain.DEMDetailSpec` keys: the sub-resolution detail (fractal
+    #: detail, small craters, rocks, albedo) drawn on the DEM per terrain.
+    dem: str = ""
+    #: Window centre(s) in the DEM's own CRS (lon, lat for a geographic one): one
+    #: ``[x, y]`` for every terrain, or a list of them given to terrains in turn
+    #: (terrain k takes centre k mod n, so splits can hold different sites).
+    #: Empty: the raster's centre.
+    dem_centre: list = field(default_factory=list)
+    #: Window side, m (0: the whole raster).
+    dem_size_m: float = field(default=0.0, metadata=bounds(0.0, 1e7))
+    #: Reproject a geographic (degree) DEM to a local metric projection.
+    dem_reproject: bool = False
+    #: Raster band holding the heights.
+    dem_band: int = field(default=1, metadata=bounds(1, 1 << 16))
+    #: Pixel size after reprojection, m (0: the source pixel converted to metres).
+    dem_resolution_m: float = field(default=0.0, metadata=bounds(0.0, 1e6))
 
     def __post_init__(self):
         if not isinstance(self.spec, dict):
             raise ConfigError(f"terrain.spec = {self.spec!r}: expected a table")
         _check_vary(self.vary)
+        validate(self, _path="terrain")
+        if self.dem_centre:
+            centres = self.centres
+            for c in centres:
+                if not (isinstance(c, list) and len(c) == 2 and all(
+                        isinstance(v, (int, float)) and not isinstance(v, bool)
+                        and math.isfinite(v) for v in c)):
+                    raise ConfigError(f"terrain.dem_centre = {self.dem_centre!r}: expected "
+                                      "[x, y] or a list of [x, y] (numbers, the DEM's CRS)")
+        if not self.dem and (self.dem_centre or self.dem_size_m or self.dem_reproject
+                             or self.dem_resolution_m):
+            raise ConfigError("terrain.dem_* keys are set but terrain.dem is empty: "
+                              "expected dem = \"PATH\" of a DEM raster")
+
+    @property
+    def centres(self) -> list:
+        """The window centres as a list of ``[x, y]`` (empty: the raster's centre)."""
+        c = self.dem_centre
+        if not c:
+            return []
+        return [c] if not isinstance(c[0], list) else list(c)
+
+    def dem_window(self, terrain: int) -> dict:
+        """``load_dem`` keywords of terrain number ``terrain``'s window."""
+        centres = self.centres
+        return {
+            "reproject": self.dem_reproject,
+            "centre": tuple(centres[terrain % len(centres)]) if centres else None,
+            "size_m": self.dem_size_m or None,
+            "band": self.dem_band,
+            "resolution_m": self.dem_resolution_m or None,
+        }
 
 
 @dataclass
@@ -393,10 +443,26 @@ def load_recipe(source: str | Path, *, seed: int | None = None) -> Recipe:
     data = load_toml(path)
     if seed is not None:
         data = {**data, "seed": int(seed)}
+    data = _resolve_dem_path(data, path.parent)
     try:
         return recipe_from_mapping(data)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+def _resolve_dem_path(data: dict, base: Path) -> dict:
+    """``terrain.dem`` made absolute (relative to the recipe file's folder).
+
+    The dataset keeps its recipe as ``recipe.toml`` in the dataset folder, so a
+    relative path would point somewhere else once the recipe is read from there.
+    """
+    terrain = data.get("terrain")
+    if not isinstance(terrain, dict) or not isinstance(terrain.get("dem"), str):
+        return data
+    dem = terrain["dem"]
+    if not dem or Path(dem).is_absolute():
+        return data
+    return {**data, "terrain": {**terrain, "dem": str((base / dem).resolve())}}
 
 
 # -- a small canonical TOML writer (stdlib has a reader only) ------------------
