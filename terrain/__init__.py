@@ -21,6 +21,7 @@ every stage already imports.
 from landsafe.terrain.analytic import AnalyticTerrain, flat, tilted
 from landsafe.terrain.catalogue import Catalogue, Crater, Hill, Ridge, Rock
 from landsafe.terrain.dem import DEMTerrain, dem_window, load_dem, save_dem
+from landsafe.terrain.dem_detail import DEMCraterSpec, DEMDetailSpec, DEMNoiseSpec
 from landsafe.terrain.grid import SafetyGrid, frame_grid
 from landsafe.terrain.lander import LanderSpec
 from landsafe.terrain.mesh import export_mesh, mesh_window
@@ -42,6 +43,9 @@ __all__ = [
     "Catalogue",
     "Crater",
     "CraterSpec",
+    "DEMCraterSpec",
+    "DEMDetailSpec",
+    "DEMNoiseSpec",
     "DEMTerrain",
     "GroundTruth",
     "Hill",

@@ -12,21 +12,33 @@ the SOUTH edge. On disk:
   PixelIsArea files (e.g. HiRISE DTMs) too, shifting by half a pixel, and
   turns the GDAL nodata value (and anything below -1e30) into NaN.
 
-:class:`DEMTerrain` makes a raster a terrain: heights by bilinear
-interpolation between the four surrounding samples.
+:class:`DEMTerrain` makes a raster a terrain: Catmull-Rom bicubic heights
+(C1, exact at the nodes; :mod:`landsafe.terrain.interp`), optionally with
+seeded sub-resolution detail (fBm, small craters, rocks, albedo;
+:class:`~landsafe.terrain.dem_detail.DEMDetailSpec`).
 """
 
 from __future__ import annotations
 
+import copy
 import json
+from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from landsafe.terrain.catalogue import Catalogue
+from landsafe.terrain.catalogue import Catalogue, Crater, Rock
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.craters import sample_crater_diameters
+from landsafe.terrain.dem_detail import DEMDetailSpec, estimate_roughness, unit_noise_stats
+from landsafe.terrain.interp import RasterInterpolator
+from landsafe.terrain.noise import fbm, fbm_grid, octave_plan
+from landsafe.terrain.rocks import sample_rocks
+from landsafe.terrain.surface import SurfaceBase
+from landsafe.terrain.terrain import albedo_field
 
-__all__ = ["DEMTerrain", "dem_window", "save_dem", "load_dem"]
+__all__ = ["DEFAULT_ALBEDO", "DEMTerrain", "dem_window", "save_dem", "load_dem"]
 
 _TAG_SCALE = 33550
 _TAG_TIEPOINT = 33922
@@ -34,25 +46,85 @@ _TAG_GEOKEYS = 34735
 _TAG_NODATA = 42113
 
 
-class DEMTerrain:
-    """A terrain whose heights come from a raster (bilinear interpolation).
+#: Seed streams of a DEM terrain's detail (children of ``SeedSequence(seed)``, in this order).
+_STREAMS = ("noise", "craters", "rocks", "albedo")
+#: Albedo of a DEM terrain given neither a map, a constant nor a procedural field.
+DEFAULT_ALBEDO = 0.2
+
+
+class DEMTerrain(SurfaceBase):
+    """A terrain from a height raster, optionally with seeded sub-resolution detail.
+
+    Surface (m; :mod:`landsafe.terrain.surface`)::
+
+        ground = catmull_rom(z)(x, y) + fbm_detail(x, y) + sum craters
+        height = max(ground, rocks)
+
+    The background is Catmull-Rom bicubic (:mod:`landsafe.terrain.interp`):
+    C1 (no faceting at DEM cells), exact at the nodes bit for bit, linear
+    ghost nodes at the edges (planes stay exact), NaN nodes degrade to
+    bilinear. Without ``detail`` that is all (the raster as it is, no
+    catalogue). With a :class:`~landsafe.terrain.dem_detail.DEMDetailSpec`,
+    each component comes from its own child stream of
+    ``numpy.random.SeedSequence(seed)`` (``noise, craters, rocks, albedo``),
+    so switching one off moves none of the others:
+
+    1. fBm detail: octaves from ``noise.max_wavelength_m`` (default 2 DEM
+       pixels) down to ``noise.min_wavelength_m`` (0.25 m); amplitude and
+       Hurst exponent stated, or continued from the DEM's own structure
+       function (:func:`~landsafe.terrain.dem_detail.estimate_roughness`);
+    2. small craters: Poisson count from ``craters.density_per_km2`` over
+       the region, diameters ``min_diameter_m`` .. 3 DEM pixels (power law);
+    3. rocks: the :class:`RockSpec` fields (Golombek-Rapp sizes) centred on
+       the region's centre, rocks outside the region dropped; each rock's
+       ``ground_z`` is the detailed ground (fBm + craters) at its centre;
+    4. albedo: ``albedo_map`` if given, else ``albedo_value`` if given, else
+       the procedural field (:func:`~landsafe.terrain.terrain.albedo_field`,
+       ``[albedo_min, albedo_max]``) when ``detail.albedo_enabled``, else
+       :data:`DEFAULT_ALBEDO`.
+
+    Craters and rocks, drawn or planted (:meth:`with_catalogue`), are in
+    :attr:`catalogue`, so ground truth and the renderer's masks see them.
 
     Parameters
     ----------
     z : array_like, shape (ny, nx)
-        Heights (m); row 0 at ``y0`` (south). NaN = no data.
+        Heights (m); ``z[j, i]`` at ``x = x0 + i dx``, ``y = y0 + j dy``, row 0
+        south. NaN = no data. Not copied when already float64.
     x0, y0 : float
         Coordinates (m) of sample ``z[0, 0]``.
     dx : float
-        Column spacing (m). ``dy`` defaults to ``dx``.
+        Column spacing (m). ``dy`` (row spacing) defaults to ``dx``.
     outside : {"clamp", "nan"}
-        Heights outside the raster: the nearest edge sample, or NaN.
-    albedo_value : float
-        Constant albedo returned by :meth:`albedo`.
+        Beyond the raster: the value on the nearest edge, or NaN.
+    albedo_value : float, optional
+        A constant albedo (see item 4 above).
+    detail : DEMDetailSpec or mapping, optional
+        Sub-resolution detail; None = the bare raster.
+    seed : int
+        Root seed of the detail.
+    georef : object, optional
+        The source's georeference (kept and serialised, never interpreted).
+    albedo_map : array_like, shape (ny, nx), optional
+        Albedo on the same nodes as ``z`` (e.g. an ortho-image), bilinear,
+        clipped to [0, 1].
+
+    Attributes
+    ----------
+    catalogue : Catalogue
+        Craters and rocks (drawn and planted).
+    rock_fields : tuple of dict
+        Rock fields as drawn (``x, y, size`` m, ``abundance``; the main field first).
+    roughness : dict or None
+        The auto estimate (``amplitude_m``, ``hurst``, ``nu_m``...) when one was made.
+    detail_amplitude_m, detail_hurst : float or None
+        The fBm detail's top-octave amplitude (m) and Hurst exponent in use.
     """
 
     def __init__(self, z, *, x0: float = 0.0, y0: float = 0.0, dx: float = 1.0,
-                 dy: float | None = None, outside: str = "clamp", albedo_value: float = 0.2):
+                 dy: float | None = None, outside: str = "clamp",
+                 albedo_value: float | None = None, detail=None, seed: int = 0,
+                 georef=None, albedo_map=None):
         z = np.asarray(z, dtype=np.float64)
         if z.ndim != 2 or min(z.shape) < 2:
             raise ConfigError(f"DEM shape {z.shape}: expected a 2-D raster of at least 2 x 2")
@@ -64,12 +136,160 @@ class DEMTerrain:
         self.z = z
         self.x0, self.y0, self.dx, self.dy = float(x0), float(y0), float(dx), float(dy)
         self.outside = outside
-        self.albedo_value = float(albedo_value)
-        self.catalogue = Catalogue()
+        self.georef = georef
+        self.seed = int(seed)
+        self.albedo_value = None if albedo_value is None else float(albedo_value)
+        self._interp = RasterInterpolator(z, self.x0, self.y0, self.dx, self.dy, outside)
+        self.albedo_map = None
+        self._albedo_interp = None
+        if albedo_map is not None:
+            am = np.asarray(albedo_map, dtype=np.float64)
+            if am.shape != z.shape:
+                raise ConfigError(f"albedo_map shape {am.shape}: expected the DEM's {z.shape}")
+            self.albedo_map = am
+            self._albedo_interp = RasterInterpolator(am, self.x0, self.y0, self.dx, self.dy)
+        self.detail = _coerce_detail(detail)
+        self._planted_craters: tuple[Crater, ...] = ()
+        self._planted_rocks: tuple[tuple[Rock, bool], ...] = ()
+        self._roughness_cache: dict = {}
+        self._build()
 
+    # -- construction ---------------------------------------------------------
+    def _build(self) -> None:
+        children = np.random.SeedSequence(self.seed).spawn(len(_STREAMS))
+        rngs = {n: np.random.default_rng(s) for n, s in zip(_STREAMS, children, strict=True)}
+        sp = self.detail
+        self._plan: list = []
+        self._albedo_plan = None
+        self.roughness = None
+        self.detail_amplitude_m = self.detail_hurst = None
+        self.rock_fields: tuple[dict, ...] = ()
+        craters: tuple[Crater, ...] = ()
+        if sp is not None:
+            nz = sp.noise
+            if nz.enabled:
+                top = nz.max_wavelength_m if nz.max_wavelength_m is not None else 2 * self.pixel_m
+                amp, hurst = nz.amplitude_m, nz.hurst
+                if amp is None or hurst is None:
+                    key = (top, hurst)
+                    if key not in self._roughness_cache:
+                        self._roughness_cache[key] = estimate_roughness(
+                            self.z, dx=self.dx, dy=self.dy, top_wavelength_m=top, hurst=hurst)
+                    self.roughness = self._roughness_cache[key]
+                    amp = self.roughness["amplitude_m"] if amp is None else amp
+                    hurst = self.roughness["hurst"] if hurst is None else hurst
+                self.detail_amplitude_m, self.detail_hurst = float(amp), float(hurst)
+                noise_seed = int(rngs["noise"].integers(0, 2**63))
+                if amp > 0 and top >= nz.min_wavelength_m:
+                    self._plan = octave_plan(amplitude_m=amp, hurst=hurst, max_wavelength_m=top,
+                                             min_wavelength_m=nz.min_wavelength_m,
+                                             seed=noise_seed)
+            if sp.albedo_enabled:
+                # Same slowly varying field as the procedural terrain (Terrain.__init__).
+                self._albedo_plan = octave_plan(
+                    amplitude_m=1.0, hurst=0.5, max_wavelength_m=800.0, min_wavelength_m=25.0,
+                    seed=int(rngs["albedo"].integers(0, 2**63)))
+            craters = self._draw_craters(sp.craters, rngs["craters"])
+        craters = craters + self._planted_craters
+        self.catalogue = Catalogue(craters=craters)
+        self._build_tables()
+        drawn: tuple[Rock, ...] = ()
+        if sp is not None and sp.rocks.enabled:
+            drawn = self._draw_rocks(sp.rocks, rngs["rocks"])
+        planted = tuple(r for r, _ in self._planted_rocks)
+        if drawn or planted:
+            resolve = [True] * len(drawn) + [s for _, s in self._planted_rocks]
+            rocks = list(drawn + planted)
+            idx = [k for k, s in enumerate(resolve) if s]
+            if idx:
+                g0 = self.ground_height(np.array([rocks[k].x for k in idx]),
+                                        np.array([rocks[k].y for k in idx]))
+                for k, g in zip(idx, g0, strict=True):
+                    rocks[k] = replace(rocks[k], ground_z=float(g))
+            self.catalogue = Catalogue(craters=craters, rocks=tuple(rocks))
+            self._build_tables()
+
+    @property
+    def region(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` (m) where craters and rocks are drawn."""
+        if self.detail is not None and self.detail.region_m is not None:
+            return self.detail.region_m
+        return self.extent
+
+    def _draw_craters(self, cs, rng) -> tuple[Crater, ...]:
+        if not cs.enabled:
+            return ()
+        xa, xb, ya, yb = self.region
+        lam = cs.expected_count((xb - xa) * (yb - ya), self.pixel_m)
+        n = int(rng.poisson(lam)) if lam > 0 else 0
+        if n == 0:
+            return ()
+        lo, hi = cs.diameter_range(self.pixel_m)
+        x = rng.uniform(xa, xb, n)
+        y = rng.uniform(ya, yb, n)
+        d = sample_crater_diameters(n, cs.slope, lo, hi, rng)
+        # as landsafe.terrain.craters.sample_craters: jittered depth and rim ratios
+        depth = cs.depth_ratio * d * (1.0 + cs.jitter * rng.uniform(-1, 1, n))
+        rim = np.minimum(cs.rim_ratio * d * (1.0 + cs.jitter * rng.uniform(-1, 1, n)),
+                         0.9 * depth)
+        return tuple(Crater(float(x[k]), float(y[k]), float(d[k]), float(depth[k]),
+                            float(rim[k])) for k in range(n))
+
+    def _draw_rocks(self, rs, rng) -> tuple[Rock, ...]:
+        xa, xb, ya, yb = self.region
+        cx, cy = 0.5 * (xa + xb), 0.5 * (ya + yb)
+        rk = sample_rocks(rs, rng)
+        self.rock_fields = tuple({**f, "x": f["x"] + cx, "y": f["y"] + cy}
+                                 for f in rk["fields"])
+        x, y = rk["x"] + cx, rk["y"] + cy
+        keep = np.flatnonzero((x >= xa) & (x <= xb) & (y >= ya) & (y <= yb))
+        return tuple(Rock(float(x[k]), float(y[k]), float(rk["diameter"][k]),
+                          float(rk["height"][k]), 0.0, rk["outline"][k],
+                          float(rk["rotation"][k])) for k in keep)
+
+    # -- variants (share the raster) ------------------------------------------
+    def with_detail(self, detail, *, seed: int | None = None) -> DEMTerrain:
+        """The same raster (shared, not copied) with ``detail`` (spec, mapping or None).
+
+        Planted hazards (:meth:`with_catalogue`) are kept.
+        """
+        new = copy.copy(self)
+        new.detail = _coerce_detail(detail)
+        new.seed = self.seed if seed is None else int(seed)
+        new._build()
+        return new
+
+    def with_catalogue(self, *, extra_rocks=(), extra_craters=(),
+                       set_ground: bool = True) -> DEMTerrain:
+        """The same terrain (raster shared) with hazards planted on it.
+
+        Parameters
+        ----------
+        extra_rocks : iterable of Rock
+            Rocks to add (``x, y`` m; ``height`` m above the local ground).
+        extra_craters : iterable of Crater
+            Craters to add (they deepen the ground like drawn ones).
+        set_ground : bool
+            Set each extra rock's ``ground_z`` to the ground (background +
+            detail + all craters) at its centre; False keeps the given values.
+            Drawn rocks always sit on the ground, planted craters included.
+        """
+        new = copy.copy(self)
+        new._planted_craters = self._planted_craters + tuple(extra_craters)
+        new._planted_rocks = self._planted_rocks + tuple((r, bool(set_ground))
+                                                         for r in extra_rocks)
+        new._build()
+        return new
+
+    # -- geometry -------------------------------------------------------------
     @property
     def shape(self) -> tuple[int, int]:
         return self.z.shape
+
+    @property
+    def pixel_m(self) -> float:
+        """``max(dx, dy)`` (m)."""
+        return max(self.dx, self.dy)
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -77,36 +297,99 @@ class DEMTerrain:
         ny, nx = self.z.shape
         return (self.x0, self.x0 + (nx - 1) * self.dx, self.y0, self.y0 + (ny - 1) * self.dy)
 
-    def height(self, x, y) -> np.ndarray:
-        """Bilinear height (m) at ``(x, y)`` (m, broadcastable)."""
+    @property
+    def detail_rms_m(self) -> float:
+        """Expected RMS height (m) of the fBm detail: ``sqrt(sum_i a_i**2) sigma_n``
+        (independent octaves, ``sigma_n**2`` the variance of unit gradient noise)."""
+        if not self._plan:
+            return 0.0
+        var = unit_noise_stats()[0]
+        return float(np.sqrt(var * sum(a * a for _, a, *_ in self._plan)))
+
+    def background(self, x, y) -> np.ndarray:
+        """The interpolated raster alone (m), without detail or hazards."""
         x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64),
                                    np.asarray(y, dtype=np.float64))
-        ny, nx = self.z.shape
-        u = (x - self.x0) / self.dx
-        v = (y - self.y0) / self.dy
-        outside = (u < 0) | (u > nx - 1) | (v < 0) | (v > ny - 1)
-        u = np.clip(u, 0, nx - 1)
-        v = np.clip(v, 0, ny - 1)
-        i = np.minimum(np.floor(u).astype(np.int64), nx - 2)
-        j = np.minimum(np.floor(v).astype(np.int64), ny - 2)
-        fu = u - i
-        fv = v - j
-        z = self.z
-        out = ((1 - fv) * ((1 - fu) * z[j, i] + fu * z[j, i + 1])
-               + fv * ((1 - fu) * z[j + 1, i] + fu * z[j + 1, i + 1]))
-        if self.outside == "nan":
-            out = np.where(outside, np.nan, out)
-        return out
+        return self._interp.points(x.ravel(), y.ravel()).reshape(x.shape)
 
-    ground_height = height
+    def _background(self, x, y):
+        z = self._interp.points(x, y)
+        if self._plan:
+            z += fbm(x, y, self._plan)
+        return z
+
+    def _background_grid(self, xs, ys):
+        z = self._interp.grid(xs, ys)
+        if self._plan:
+            z += fbm_grid(xs, ys, self._plan)
+        return z
 
     def albedo(self, x, y) -> np.ndarray:
-        return np.full(np.broadcast_shapes(np.shape(x), np.shape(y)), self.albedo_value)
+        """Normal albedo at ``(x, y)`` (m, broadcastable); see the class docstring, item 4."""
+        x, y = np.broadcast_arrays(np.asarray(x, dtype=np.float64),
+                                   np.asarray(y, dtype=np.float64))
+        if self._albedo_interp is not None:
+            a = self._albedo_interp.bilinear(x.ravel(), y.ravel()).reshape(x.shape)
+            return np.clip(a, 0.0, 1.0)
+        if self.albedo_value is not None:
+            return np.full(x.shape, self.albedo_value)
+        if self._albedo_plan is not None:
+            return albedo_field(x, y, self._albedo_plan, self.detail.albedo_min,
+                                self.detail.albedo_max)
+        return np.full(x.shape, DEFAULT_ALBEDO)
+
+    # -- serialisation --------------------------------------------------------
+    def to_dict(self) -> dict:
+        """``{"kind": "dem", "seed", "detail", "georef"}`` (+ ``"planted"`` if any).
+
+        The raster is not serialised: rebuild with :meth:`from_dict` on the
+        raster read again from its source.
+        """
+        geo = self.georef.to_dict() if hasattr(self.georef, "to_dict") else self.georef
+        out = {"kind": "dem", "seed": self.seed,
+               "detail": None if self.detail is None else self.detail.to_dict(), "georef": geo}
+        if self._planted_craters or self._planted_rocks:
+            out["planted"] = {
+                "craters": Catalogue(craters=self._planted_craters).to_dict()["craters"],
+                "rocks": Catalogue(rocks=tuple(r for r, _ in self._planted_rocks)
+                                   ).to_dict()["rocks"],
+                "set_ground": [s for _, s in self._planted_rocks]}
+        return out
 
     @classmethod
-    def from_file(cls, path, **kw) -> DEMTerrain:
-        """Same as :func:`load_dem`."""
-        return load_dem(path, **kw)
+    def from_dict(cls, data: dict, *, dem: DEMTerrain) -> DEMTerrain:
+        """Rebuild from :meth:`to_dict` output on ``dem``, the raster re-read (bare or not)."""
+        out = dem.with_detail(data.get("detail"), seed=int(data.get("seed", 0)))
+        p = data.get("planted")
+        if p:
+            cat = Catalogue.from_dict({"craters": p.get("craters", ()),
+                                       "rocks": p.get("rocks", ())})
+            flags = p.get("set_ground", [True] * len(cat.rocks))
+            out = out.with_catalogue(extra_craters=cat.craters)
+            for r, s in zip(cat.rocks, flags, strict=True):
+                out = out.with_catalogue(extra_rocks=(r,), set_ground=bool(s))
+        return out
+
+    @classmethod
+    def from_file(cls, path, *, detail=None, seed: int = 0, **kw) -> DEMTerrain:
+        """:func:`load_dem` (``kw``), then :meth:`with_detail` when ``detail`` is given."""
+        dem = load_dem(path, **kw)
+        return dem if detail is None else dem.with_detail(detail, seed=seed)
+
+    def __repr__(self) -> str:
+        ny, nx = self.z.shape
+        c = self.catalogue
+        return (f"DEMTerrain({ny}x{nx}, dx={self.dx:g}, dy={self.dy:g}, seed={self.seed}, "
+                f"detail={'on' if self.detail is not None else 'off'}, "
+                f"craters={len(c.craters)}, rocks={len(c.rocks)})")
+
+
+def _coerce_detail(detail) -> DEMDetailSpec | None:
+    if detail is None or isinstance(detail, DEMDetailSpec):
+        return detail
+    if isinstance(detail, Mapping):
+        return DEMDetailSpec.from_mapping(dict(detail))
+    raise ConfigError(f"detail = {detail!r}: expected a DEMDetailSpec, its dict or None")
 
 
 def dem_window(terrain, *, x0: float, y0: float, dx: float, nx: int, ny: int,
