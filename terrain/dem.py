@@ -69,14 +69,16 @@ class DEMTerrain(SurfaceBase):
     ``numpy.random.SeedSequence(seed)`` (``noise, craters, rocks, albedo``),
     so switching one off moves none of the others:
 
-    1. fBm detail: octaves from ``noise.max_wavelength_m`` (default 2 DEM
-       pixels) down to ``noise.min_wavelength_m`` (0.25 m); amplitude and
+    1. fBm detail: octaves from ``noise.max_wavelength_m`` (default: a lattice
+       of one DEM pixel, i.e. bumps one pixel wide, an effective wavelength
+       of 2 pixels) down to ``noise.min_wavelength_m`` (0.25 m); amplitude and
        Hurst exponent stated, or continued from the DEM's own structure
        function (:func:`~landsafe.terrain.dem_detail.estimate_roughness`);
     2. small craters: Poisson count from ``craters.density_per_km2`` over
        the region, diameters ``min_diameter_m`` .. 3 DEM pixels (power law);
     3. rocks: the :class:`RockSpec` fields (Golombek-Rapp sizes) centred on
-       the region's centre, rocks outside the region dropped; each rock's
+       the region's centre, rocks outside the region or on no-data ground
+       dropped; each rock's
        ``ground_z`` is the detailed ground (fBm + craters) at its centre;
     4. albedo: ``albedo_map`` if given, else ``albedo_value`` if given, else
        the procedural field (:func:`~landsafe.terrain.terrain.albedo_field`,
@@ -168,7 +170,7 @@ class DEMTerrain(SurfaceBase):
         if sp is not None:
             nz = sp.noise
             if nz.enabled:
-                top = nz.max_wavelength_m if nz.max_wavelength_m is not None else 2 * self.pixel_m
+                top = nz.max_wavelength_m if nz.max_wavelength_m is not None else self.pixel_m
                 amp, hurst = nz.amplitude_m, nz.hurst
                 if amp is None or hurst is None:
                     key = (top, hurst)
@@ -206,6 +208,8 @@ class DEMTerrain(SurfaceBase):
                                         np.array([rocks[k].y for k in idx]))
                 for k, g in zip(idx, g0, strict=True):
                     rocks[k] = replace(rocks[k], ground_z=float(g))
+            # drawn rocks on no-data ground are dropped (planted ones are kept)
+            rocks = [r for k, r in enumerate(rocks) if k >= len(drawn) or np.isfinite(r.ground_z)]
             self.catalogue = Catalogue(craters=craters, rocks=tuple(rocks))
             self._build_tables()
 

@@ -23,7 +23,7 @@ The site is modelled as one fBm (the octave sum of
 :func:`~landsafe.terrain.noise.fbm`) whose octaves, at wavelengths
 ``lambda_k = lambda_top 2**k``, have amplitudes ``a0 (lambda_k /
 lambda_top)**H``: the octaves ``k >= 1`` are what the DEM resolves, the
-octaves ``k <= 0`` (``lambda_top`` = 2 DEM pixels by default, down to
+octaves ``k <= 0`` (``lambda_top`` = 1 DEM pixel by default, down to
 ``min_wavelength_m``) are the added detail. The DEM gives ``a0`` and ``H``
 through its structure function (RMS height difference at a lag, Shepard et
 al. 2001, "deviogram")::
@@ -39,8 +39,11 @@ the structure function of unit gradient noise (tabulated once by Monte
 Carlo, :func:`unit_noise_stats`). ``H`` is the root of
 ``nu_model(8 px) / nu_model(2 px) = nu_dem(8 px) / nu_dem(2 px)`` in
 ``[HURST_MIN, HURST_MAX]`` (clamped), then ``a0 = nu_dem(2 px) /
-nu_model(2 px; a0 = 1)``. A DEM that is a sample of such an fBm gets its own
-``a0`` and ``H`` back (tested); any other DEM gets the fBm with the same
+nu_model(2 px; a0 = 1)``. A raster too small for the 8 px lag (fewer than 9
+samples along an axis) gets ``H = 0.8`` (the procedural default); one too
+small for 2 px, or without relief, gets no detail (``a0 = 0``). A DEM that is
+a sample of such an fBm gets its own ``a0`` and ``H`` back (tested: within
+0.06 in H and 10 % in a0); any other DEM gets the fBm with the same
 roughness at 2 and 8 pixels.
 """
 
@@ -90,8 +93,16 @@ class DEMNoiseSpec:
     Octave wavelengths ``max_wavelength_m / 2**i`` down to ``min_wavelength_m``,
     amplitudes ``amplitude_m (wavelength / max_wavelength_m)**hurst``.
     ``None`` (TOML: "auto") means: ``amplitude_m`` and ``hurst`` continued from
-    the DEM (module docstring), ``max_wavelength_m`` = 2 DEM pixels
-    (``2 max(dx, dy)``, the DEM's Nyquist wavelength).
+    the DEM (module docstring), ``max_wavelength_m`` = one DEM pixel
+    (``max(dx, dy)``).
+
+    Why one pixel: an octave's "wavelength" is the lattice spacing of its
+    gradient noise, which is zero at every lattice node, so the octave is a
+    field of bumps one lattice cell wide, an effective (full-cycle) wavelength
+    of about two cells. A one-pixel lattice thus puts the top octave at the
+    DEM's Nyquist wavelength (2 pixels); a two-pixel lattice would add bumps
+    the DEM resolves (block means over DEM cells keep ~70 % of its RMS,
+    against ~35 % for one pixel; measured).
     """
 
     enabled: bool = True
