@@ -23,8 +23,8 @@ The sample offsets are symmetric, so the plane fit decouples into moments
 (``a = sum z / N``, ``b = sum(dx z) / sum(dx^2)``, ``c`` likewise,
 ``RSS = sum z^2 - N a^2 - b^2 sum dx^2 - c^2 sum dy^2``, with ``z`` taken
 relative to the centre sample for precision); heights are sampled once per
-tensor grid and shared between positions. Terrains without a catalogue (an
-imported DEM) have no rock or crater hazards; their rocks and pits show up
+tensor grid and shared between positions. Terrains without a catalogue (a
+bare imported DEM) have no rock or crater hazards; their rocks and pits show up
 through slope and roughness only.
 
 Landing positions per cell
