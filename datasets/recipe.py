@@ -53,13 +53,14 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from landsafe.render.descent import DescentSpec
 from landsafe.render.sensors import SensorRig
-from landsafe.terrain import LanderSpec, TerrainSpec
+from landsafe.terrain import DEMDetailSpec, LanderSpec, TerrainSpec, load_dem
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
@@ -89,6 +90,8 @@ __all__ = [
     "sensor_rig",
     "lander_spec",
     "terrain_spec_with",
+    "recipe_dem",
+    "read_dem_window",
 ]
 
 #: Split names, in the order terrains are numbered.
@@ -381,6 +384,21 @@ def lander_spec(recipe: Recipe) -> LanderSpec:
     return from_mapping(LanderSpec, recipe.lander)
 
 
+def recipe_dem(recipe: Recipe, terrain: int):
+    """The bare DEM window of terrain number ``terrain`` (a ``DEMTerrain``)."""
+    return read_dem_window(recipe.terrain.dem, **recipe.terrain.dem_window(terrain))
+
+
+def read_dem_window(path: str, **window):
+    """:func:`landsafe.terrain.load_dem` of a window, read once per process (the last few kept)."""
+    return _read_dem(str(path), tuple(sorted(window.items())))
+
+
+@lru_cache(maxsize=4)
+def _read_dem(path: str, window: tuple):
+    return load_dem(path, **dict(window))
+
+
 def _wrap(section: str, fn: Callable[[], Any]) -> Any:
     try:
         return fn()
@@ -407,10 +425,14 @@ def check_recipe(recipe: Recipe) -> None:
     ranges = {k: c for k, c in vary.items() if is_uniform_range(c)}
     if len(ranges) > 1:
         variants += [{k: c[0] for k, c in ranges.items()}, {k: c[1] for k, c in ranges.items()}]
+    spec_class = DEMDetailSpec if recipe.terrain.dem else TerrainSpec
     for variant in variants:
         spec = terrain_spec_with(recipe, variant)
         where = "terrain.spec" + (f" with terrain.vary {variant}" if variant else "")
-        _wrap(where, lambda spec=spec: TerrainSpec.from_mapping(spec))
+        _wrap(where, lambda spec=spec: spec_class.from_mapping(spec))
+    if recipe.terrain.dem:  # every window opens (CRS, units, inside the raster) before any work
+        for k in range(max(1, len(recipe.terrain.centres))):
+            _wrap("terrain.dem", lambda k=k: recipe_dem(recipe, k))
     _wrap("rig", lambda: sensor_rig(recipe))
     _wrap("descent", lambda: from_mapping(DescentSpec, descent_params(recipe)))
     _wrap("lander", lambda: lander_spec(recipe))

@@ -22,13 +22,13 @@ import numpy as np
 from landsafe.datasets.layers import label_layers, layer_schema, observation_layers, truth_layers
 from landsafe.datasets.plan import SampleTask
 from landsafe.datasets.recipe import Recipe, descent_params, lander_spec, sensor_rig
-from landsafe.datasets.sampling import draw_sun, draw_target, draw_terrain_spec
+from landsafe.datasets.sampling import draw_sun, draw_target, recipe_terrain
 from landsafe.datasets.writer import SampleData, dumps_json
 from landsafe.render import Sun, frame_grid
 from landsafe.render._mitsuba import mitsuba
 from landsafe.render.descent import Descent
 from landsafe.render.render import render_frame
-from landsafe.terrain import Terrain, TerrainSpec, ground_truth
+from landsafe.terrain import ground_truth
 from landsafe.terrain.config import to_mapping
 from landsafe.terrain.truth import pose_mapping, sensor_views
 
@@ -155,8 +155,7 @@ class MitsubaRenderer:
 
     def terrain(self, task: SampleTask):
         if self._terrain_key != task.terrain:
-            spec = TerrainSpec.from_mapping(draw_terrain_spec(self.recipe, task))
-            self._terrain = Terrain(spec, seed=task.stream("terrain").seed)
+            self._terrain = recipe_terrain(self.recipe, task)
             self._terrain_key = task.terrain
         return self._terrain
 
@@ -192,6 +191,7 @@ class MitsubaRenderer:
             "lander": _plain_dict(self.lander),
             "sun": sun.to_dict(),
             "terrain_spec": terrain.spec.to_dict() if hasattr(terrain, "spec") else {},
+            "terrain_model": terrain.to_dict() if hasattr(terrain, "to_dict") else {},
             "descent_spec": descent.to_dict(),
         }
         extra["labels_params"] = getattr(labels, "params", {})

@@ -1,4 +1,4 @@
-"""The per-sample random draws of a recipe: terrain spec, sun, touchdown target.
+"""The per-sample random draws of a recipe: terrain, sun, touchdown target.
 
 Each draw reads one named stream of the task (:meth:`SampleTask.rng`), so it
 depends only on the recipe, the root seed and which terrain / descent the
@@ -13,10 +13,19 @@ import math
 import numpy as np
 
 from landsafe.datasets.plan import SampleTask
-from landsafe.datasets.recipe import Recipe, flatten_vary, is_uniform_range, terrain_spec_with
+from landsafe.datasets.recipe import (
+    Recipe,
+    flatten_vary,
+    is_uniform_range,
+    read_dem_window,
+    recipe_dem,
+    terrain_spec_with,
+)
 from landsafe.render.descent import random_sun
+from landsafe.terrain import DEMDetailSpec, DEMTerrain, Terrain, TerrainSpec
 
-__all__ = ["draw_terrain_spec", "draw_sun", "draw_target"]
+__all__ = ["draw_terrain_spec", "draw_sun", "draw_target", "recipe_terrain",
+           "terrain_from_record"]
 
 
 def _draw(rng: np.random.Generator, choice: list):
@@ -56,3 +65,37 @@ def draw_target(recipe: Recipe, task: SampleTask) -> tuple[float, float]:
     r = recipe.descent.target_radius_m * math.sqrt(float(rng.uniform()))
     a = float(rng.uniform(0.0, 2.0 * math.pi))
     return r * math.cos(a), r * math.sin(a)
+
+
+def recipe_terrain(recipe: Recipe, task: SampleTask):
+    """The task's terrain, as every renderer and evaluation builds it.
+
+    Procedural: ``Terrain(TerrainSpec(draws), seed=terrain stream)``. Over a
+    DEM (``[terrain] dem``): the terrain's window of the DEM with the drawn
+    :class:`~landsafe.terrain.DEMDetailSpec` seeded from the same stream.
+    """
+    spec = draw_terrain_spec(recipe, task)
+    seed = task.stream("terrain").seed
+    if not recipe.terrain.dem:
+        return Terrain(TerrainSpec.from_mapping(spec), seed=seed)
+    base = recipe_dem(recipe, task.terrain)
+    return base.with_detail(DEMDetailSpec.from_mapping(spec), seed=seed)
+
+
+def terrain_from_record(record: dict):
+    """Rebuild a terrain from the ``terrain_model`` a sample's meta records.
+
+    ``{"kind": "procedural", "seed", "spec"}`` or ``{"kind": "dem", ...}``
+    (:meth:`DEMTerrain.to_dict`: the source path and window are in its georef).
+    Raises ConfigError (or OSError for a DEM no longer where it was read).
+    """
+    if record.get("kind") == "dem":
+        geo = record.get("georef") or {}
+        src = geo.get("source") or {}
+        window = {k: src.get(k) for k in ("reproject", "centre", "size_m", "band",
+                                           "resolution_m") if src.get(k) is not None}
+        if "centre" in window:
+            window["centre"] = tuple(window["centre"])
+        base = read_dem_window(src["path"], **window)
+        return DEMTerrain.from_dict(record, dem=base)
+    return Terrain.from_dict(record)

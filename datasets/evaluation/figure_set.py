@@ -31,6 +31,7 @@ from landsafe.datasets.evaluation.figures import (
     render_terrain_view,
 )
 from landsafe.datasets.evaluation.results import FrameResult
+from landsafe.datasets.sampling import terrain_from_record
 from landsafe.fusion.names import ENGINES, SCORES, TIERS
 from landsafe.terrain.catalogue import Catalogue
 from landsafe.terrain.config import ConfigError
@@ -73,6 +74,14 @@ def terrain_of(sample, notes: list[str]) -> Terrain | None:
     spec no longer validates.
     """
     name = sample.meta.get("terrain")
+    record = sample.meta.get("terrain_model") or {}
+    if record.get("kind") == "dem":
+        try:
+            return terrain_from_record(record)
+        except (ConfigError, OSError, KeyError) as exc:
+            notes.append(f"terrain {name}: its DEM cannot be read again ({exc}); "
+                         "figures have no relief")
+            return None
     spec = sample.meta.get("terrain_spec")
     seed = ((sample.meta.get("seeds") or {}).get("terrain") or {}).get("seed")
     if not spec or seed is None:

@@ -30,8 +30,9 @@ from landsafe.datasets.evaluation.landing import (
     guide_step,
     truth_scores,
 )
-from landsafe.datasets.evaluation.landing_targets import descent_tasks, recipe_terrain
+from landsafe.datasets.evaluation.landing_targets import descent_tasks
 from landsafe.datasets.recipe import descent_params, lander_spec, load_recipe
+from landsafe.datasets.sampling import recipe_terrain
 from landsafe.fusion.features import FeatureSet
 from landsafe.fusion.pipeline import OnboardPipeline, PipelineOutput
 from landsafe.fusion.temporal import SafetyMap

@@ -27,8 +27,7 @@ import numpy as np
 
 from landsafe.datasets.plan import plan_samples
 from landsafe.datasets.recipe import SPLITS, Recipe, lander_spec, load_recipe
-from landsafe.datasets.sampling import draw_target, draw_terrain_spec
-from landsafe.terrain import Terrain, TerrainSpec
+from landsafe.datasets.sampling import draw_target, recipe_terrain
 from landsafe.terrain.config import ConfigError
 from landsafe.terrain.tables import CAUSES
 from landsafe.terrain.truth import safety_raster
@@ -42,12 +41,6 @@ def descent_tasks(recipe: Recipe, split: str | None = None) -> list:
         raise ConfigError(f"split = {split!r}: expected one of {', '.join(SPLITS)}")
     return [t for t in plan_samples(recipe)
             if t.frame == 0 and (split is None or t.split == split)]
-
-
-def recipe_terrain(recipe: Recipe, task) -> Terrain:
-    """The task's terrain as the dataset builder makes it (same spec draws, same seed)."""
-    spec = TerrainSpec.from_mapping(draw_terrain_spec(recipe, task))
-    return Terrain(spec, seed=task.stream("terrain").seed)
 
 
 def _disc(radius_px: float) -> np.ndarray:

@@ -11,12 +11,11 @@ import pytest
 from landsafe.datasets.evaluation.landing_targets import (
     descent_tasks,
     planned_target_safety,
-    recipe_terrain,
     summarize_target_safety,
 )
 from landsafe.datasets.plan import plan_samples
 from landsafe.datasets.recipe import lander_spec, load_recipe, shipped_recipes
-from landsafe.datasets.sampling import draw_target
+from landsafe.datasets.sampling import draw_target, recipe_terrain
 from landsafe.terrain import position_safety
 from landsafe.terrain.config import ConfigError
 
