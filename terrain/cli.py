@@ -1,10 +1,20 @@
-"""``landsafe terrain ...``: preview, export and catalogue a procedural terrain.
+"""``landsafe terrain ...``: preview, export and catalogue a terrain (procedural or a DEM).
 
     landsafe terrain preview --seed 1 --out build/terrain.png
     landsafe terrain preview --seed 1 --size 300 --out build/rocks.png
     landsafe terrain export --seed 1 --size 500 --resolution 1001 --out build/dem.tif
     landsafe terrain export --seed 1 --size 200 --out build/site.ply
     landsafe terrain catalogue --seed 1 --out build/catalogue.json
+    landsafe terrain preview --dem site.tif --out build/site.png          # a real DEM + detail
+    landsafe terrain export --dem site.tif --no-detail --out build/copy.tif  # georeferenced
+
+A DEM (``--dem``, any GDAL raster) is read in its own CRS; a geographic one
+(degrees) needs ``--reproject`` (a local metric projection on its own datum).
+Its window is ``--dem-centre X Y`` (the DEM's CRS) and ``--dem-size`` (m); the
+terrain frame's origin is the window centre. Sub-resolution detail (fractal
+detail, small craters, rocks, albedo; ``--detail SPEC.toml``, seeded by
+``--seed``) is on unless ``--no-detail``. Without ``--center``/``--size``/
+``--resolution`` a DEM is previewed and exported on its own nodes.
 """
 
 from __future__ import annotations
@@ -15,7 +25,11 @@ import json
 from landsafe.terrain.argtypes import non_negative_int
 from landsafe.terrain.config import ConfigError
 
-__all__ = ["register"]
+__all__ = ["register", "add_terrain_args", "terrain_from_args"]
+
+
+#: Most height samples per side of a preview drawn on a DEM's own nodes.
+_PREVIEW_MAX = 2048
 
 
 def _positive_int(text: str) -> int:
@@ -32,22 +46,96 @@ def _positive_float(text: str) -> float:
     return v
 
 
-def _common(p: argparse.ArgumentParser, *, size: float, resolution: int) -> None:
-    p.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (default 0)")
+def add_terrain_args(p: argparse.ArgumentParser) -> None:
+    """``--seed``, ``--spec`` and the DEM options (``--dem`` ...) of :func:`terrain_from_args`."""
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="terrain seed (procedural terrain, or a DEM's detail; default 0)")
     p.add_argument("--spec", default=None, help="terrain spec TOML (default: built-in)")
-    p.add_argument("--center", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
-                   help="window centre in metres (default 0 0)")
-    p.add_argument("--size", type=_positive_float, default=size,
-                   help=f"window side in metres (default {size:g})")
-    p.add_argument("--resolution", type=_positive_int, default=resolution,
-                   help=f"samples per side (default {resolution})")
+    g = p.add_argument_group("real terrain (DEM)")
+    g.add_argument("--dem", default=None, metavar="PATH",
+                   help="a DEM raster (GeoTIFF or any GDAL raster) instead of a procedural terrain")
+    g.add_argument("--reproject", action="store_true",
+                   help="reproject a geographic (degree) DEM to a local metric projection")
+    g.add_argument("--dem-centre", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="window centre in the DEM's CRS (lon lat if geographic; default: "
+                   "the raster's centre)")
+    g.add_argument("--dem-size", type=_positive_float, default=None, metavar="M",
+                   help="window side in metres (default: the whole raster)")
+    g.add_argument("--band", type=_band, default=1, help="raster band of the heights (default 1)")
+    g.add_argument("--detail", default=None, metavar="TOML",
+                   help="sub-resolution detail spec (landsafe.terrain.DEMDetailSpec; "
+                   "default: built-in)")
+    g.add_argument("--no-detail", action="store_true",
+                   help="the DEM as it is: no fractal detail, craters, rocks or albedo map")
+
+
+def _band(text: str) -> int:
+    v = int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text}: expected a band number >= 1")
+    return v
+
+
+def terrain_from_args(args):
+    """The terrain ``args`` name: a DEM (``--dem``, with detail) or a procedural one."""
+    if getattr(args, "dem", None) is None:
+        dem_only = [f for f in ("reproject", "dem_centre", "dem_size", "detail", "no_detail")
+                    if getattr(args, f, None)]
+        if dem_only:
+            raise ConfigError(f"--{dem_only[0].replace('_', '-')} needs --dem PATH")
+        from landsafe.terrain.spec import load_spec
+        from landsafe.terrain.terrain import Terrain
+
+        return Terrain(load_spec(args.spec), seed=args.seed)
+    if args.spec is not None:
+        raise ConfigError("--spec is a procedural terrain spec; with --dem use --detail TOML")
+    from landsafe.terrain.dem import load_dem
+    from landsafe.terrain.dem_detail import DEMDetailSpec
+
+    dem = load_dem(args.dem, reproject=args.reproject,
+                   centre=tuple(args.dem_centre) if args.dem_centre else None,
+                   size_m=args.dem_size, band=args.band)
+    if args.no_detail:
+        return dem
+    detail = DEMDetailSpec.from_toml(args.detail) if args.detail else DEMDetailSpec()
+    return dem.with_detail(detail, seed=args.seed)
+
+
+def _common(p: argparse.ArgumentParser, *, size: float, resolution: int) -> None:
+    add_terrain_args(p)
+    p.add_argument("--center", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="window centre in metres, terrain frame (default 0 0)")
+    p.add_argument("--size", type=_positive_float, default=None,
+                   help=f"window side in metres (default {size:g}; a DEM: its extent)")
+    p.add_argument("--resolution", type=_positive_int, default=None,
+                   help=f"samples per side (default {resolution}; a DEM: its own nodes)")
+    p.set_defaults(default_size=size, default_resolution=resolution)
+
+
+def _window(args, terrain) -> dict:
+    """``center, size_m, resolution`` (and the DEM's own node grid when nothing is given)."""
+    dem_grid = getattr(terrain, "z", None) is not None and args.center is None \
+        and args.size is None and args.resolution is None
+    if dem_grid:
+        x0, x1, y0, y1 = terrain.extent
+        ny, nx = terrain.shape
+        return {"x0": x0, "y0": y0, "dx": terrain.dx, "dy": terrain.dy, "nx": nx, "ny": ny}
+    if getattr(terrain, "z", None) is not None:
+        x0, x1, y0, y1 = terrain.extent
+        size = args.size or min(x1 - x0, y1 - y0)
+        centre = args.center or (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        n = args.resolution or args.default_resolution
+    else:
+        size = args.size or args.default_size
+        centre = args.center or (0.0, 0.0)
+        n = args.resolution or args.default_resolution
+    d = size / (n - 1)
+    return {"x0": centre[0] - 0.5 * size, "y0": centre[1] - 0.5 * size, "dx": d, "dy": d,
+            "nx": n, "ny": n}
 
 
 def _terrain(args):
-    from landsafe.terrain.spec import load_spec
-    from landsafe.terrain.terrain import Terrain
-
-    return Terrain(load_spec(args.spec), seed=args.seed)
+    return terrain_from_args(args)
 
 
 def _with_status(msg: str):
@@ -65,9 +153,13 @@ def _cmd_preview(args) -> int:
     lander = LanderSpec(footprint_diameter_m=args.footprint)
     with _with_status("building terrain") as status:
         terrain = _terrain(args)
-        write_preview(terrain, args.out, center=tuple(args.center), size_m=args.size,
-                resolution=args.resolution, cells=args.cells, lander=lander,
-                progress=lambda m: status.update(f"preview: {m}"))
+        w = _window(args, terrain)
+        size = min((w["nx"] - 1) * w["dx"], (w["ny"] - 1) * w["dy"])
+        centre = (w["x0"] + 0.5 * (w["nx"] - 1) * w["dx"], w["y0"] + 0.5 * (w["ny"] - 1) * w["dy"])
+        write_preview(terrain, args.out, center=centre, size_m=size,
+                      resolution=min(max(w["nx"], w["ny"]), _PREVIEW_MAX), cells=args.cells,
+                      lander=lander,
+                      progress=lambda m: status.update(f"preview: {m}"))
     print(f"wrote {args.out}")
     return 0
 
@@ -80,18 +172,20 @@ def _cmd_export(args) -> int:
     suffix = out.lower().rsplit(".", 1)[-1] if "." in out else ""
     if suffix not in ("ply", "obj", "npy", "tif", "tiff"):
         raise ConfigError(f"--out {out}: expected a .ply, .obj, .npy, .tif or .tiff path")
-    n = args.resolution
-    dx = args.size / (n - 1)
-    x0 = args.center[0] - 0.5 * args.size
-    y0 = args.center[1] - 0.5 * args.size
     with _with_status("building terrain") as status:
         terrain = _terrain(args)
-        status.update(f"sampling {n} x {n}")
+        w = _window(args, terrain)
+        status.update(f"sampling {w['nx']} x {w['ny']}")
         if suffix in ("ply", "obj"):
-            export_mesh(mesh_window(terrain, x0=x0, y0=y0, dx=dx, nx=n, ny=n), out)
+            if w["dx"] != w["dy"]:
+                raise ConfigError(f"--out {out}: a mesh needs square cells; this DEM's are "
+                                  f"{w['dx']:g} x {w['dy']:g} m: give --size and --resolution")
+            export_mesh(mesh_window(terrain, x0=w["x0"], y0=w["y0"], dx=w["dx"], nx=w["nx"],
+                                    ny=w["ny"]), out)
         else:
-            save_dem(out, dem_window(terrain, x0=x0, y0=y0, dx=dx, nx=n, ny=n), x0=x0, y0=y0,
-                     dx=dx)
+            z = dem_window(terrain, **w)
+            save_dem(out, z, x0=w["x0"], y0=w["y0"], dx=w["dx"], dy=w["dy"],
+                     georef=getattr(terrain, "georef", None))
     print(f"wrote {out}")
     return 0
 
@@ -101,7 +195,8 @@ def _cmd_catalogue(args) -> int:
 
     terrain = _terrain(args)
     cat = terrain.catalogue
-    doc = {"seed": args.seed, "spec": terrain.spec.to_dict(), **cat.to_dict()}
+    spec = terrain.spec.to_dict() if hasattr(terrain, "spec") else terrain.to_dict()
+    doc = {"seed": args.seed, "spec": spec, **cat.to_dict()}
     atomic_write_text(args.out, json.dumps(doc))
     print(f"wrote {args.out} ({len(cat.craters)} craters, {len(cat.rocks)} rocks, "
           f"{len(cat.hills)} hills, {len(cat.ridges)} ridges)")
@@ -137,7 +232,6 @@ def register(sub) -> None:
     ca = tsub.add_parser("catalogue", help="hazard catalogue as JSON",
                          description="Write the terrain's hazard catalogue (craters, rocks, "
                          "hills, ridges) and its spec as JSON.")
-    ca.add_argument("--seed", type=non_negative_int, default=0, help="terrain seed (default 0)")
-    ca.add_argument("--spec", default=None, help="terrain spec TOML (default: built-in)")
+    add_terrain_args(ca)
     ca.add_argument("--out", required=True, help="output .json")
     ca.set_defaults(func=_cmd_catalogue)
