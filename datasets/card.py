@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections import defaultdict
 from pathlib import Path
 
-from landsafe.datasets.recipe import SPLITS, Recipe
+from landsafe.datasets.recipe import SPLITS, Recipe, recipe_dem
 from landsafe.datasets.renderer import DEFAULT_RENDERER
 from landsafe.terrain.fileio import atomic_write_text
 from landsafe.terrain.tables import CAUSES
@@ -97,7 +97,7 @@ def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
 
 {r.description.strip() or "A landsafe descent dataset."}
 
-Rendered descents over procedural Mars-like terrains: per frame, the radar,
+Rendered descents over {_terrain_source(r)}: per frame, the radar,
 descent camera and lidar observations, the per-pixel truth and the
 cell-level landing-safety labels of the frame's safety grid. Rendered by
 {renderer}.
@@ -120,7 +120,7 @@ with at least one such cell out of the split's terrains in that tier:
 ## How it was made
 
 - recipe `{r.name}` (`recipe.toml`, SHA-256 `{r.hash}`), root seed {r.seed}
-- {r.splits.train} train / {r.splits.val} val / {r.splits.test} test terrains,
+{_dem_lines(r)}- {r.splits.train} train / {r.splits.val} val / {r.splits.test} test terrains,
   {r.descent.per_terrain} descent(s) each, frames at altitudes (m): {alts}
 - sun elevation {r.sun.elevation_deg[0]:g}-{r.sun.elevation_deg[1]:g} deg,
   azimuth {r.sun.azimuth_deg[0]:g}-{r.sun.azimuth_deg[1]:g} deg; safety grid
@@ -157,6 +157,31 @@ Read it with `landsafe.datasets.open(DIR)`, check it with
 `landsafe dataset check DIR`, export per-cell labels with
 `landsafe dataset table DIR --out cells.parquet`.
 """
+
+
+def _terrain_source(r: Recipe) -> str:
+    if not r.terrain.dem:
+        return "procedural Mars-like terrains"
+    return (f"windows of the DEM `{Path(r.terrain.dem).name}` with seeded sub-resolution "
+            "detail (fractal detail, small craters, rocks, albedo) drawn per terrain")
+
+
+def _dem_lines(r: Recipe) -> str:
+    """The DEM source bullet of the card: file, checksum, CRS, window(s)."""
+    if not r.terrain.dem:
+        return ""
+    geo = recipe_dem(r, 0).georef
+    g = geo.to_dict() if hasattr(geo, "to_dict") else (geo or {})
+    src = g.get("source") or {}
+    centres = r.terrain.centres or ["the raster's centre"]
+    return (f"- terrain source: DEM `{r.terrain.dem}` (SHA-256 `{src.get('sha256', '?')}`), "
+            f"CRS {g.get('crs_name') or 'none (local metres)'}"
+            f"{', reprojected to a local metric projection' if r.terrain.dem_reproject else ''};"
+            f" window{'s' if len(centres) > 1 else ''} centred on {centres} "
+            f"(the DEM's CRS), side {r.terrain.dem_size_m or 'the whole raster'} m. "
+            "Each sample's `meta.json` has the terrain frame's georeference under "
+            "`terrain_model.georef` (`crs_wkt`, `local_to_source`): every cell can be put "
+            "on the map\n")
 
 
 def write_card(root: str | Path, *, recipe: Recipe, lines: list[dict], planned: int) -> None:
