@@ -220,6 +220,7 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
         "labels": {ls: label_balance(nominal, label_set=ls) for ls in label_sets},
         "dataset": {"path": str(Path(dataset_dir).resolve()), "split": split,
                     "name": _recipe_name(ds),
+                    "terrain": terrain_source(ds),
                     "frames_per_tier": {str(t): sum(f.tier == t for f in nominal)
                                         for t in TIERS}},
         "model": {"path": str(Path(model_path).resolve()),
@@ -268,6 +269,24 @@ def _scores_of(frames) -> list[str]:
 
 def _margin(lander, grid) -> int:
     return footprint_margin_cells(lander.footprint_diameter_m, grid.cell)
+
+
+def terrain_source(ds) -> dict:
+    """What the dataset's terrains are: ``{"kind": "procedural"}`` or the DEM and its map link.
+
+    Read from the first sample's ``meta.json`` (``terrain_model``), so it needs no
+    recipe and no DEM on this machine.
+    """
+    if not len(ds):
+        return {}
+    record = ds[0].meta.get("terrain_model") or {}
+    if record.get("kind") != "dem":
+        return {"kind": record.get("kind", "procedural")}
+    geo = record.get("georef") or {}
+    src = geo.get("source") or {}
+    return {"kind": "dem", "dem": src.get("path"), "sha256": src.get("sha256"),
+            "crs": geo.get("crs_name"), "origin": geo.get("origin"),
+            "local_to_source": geo.get("local_to_source")}
 
 
 def _recipe_name(ds) -> str:
