@@ -5,12 +5,14 @@ Raster convention (node-registered, the project's grid convention): sample
 the SOUTH edge. On disk:
 
 * ``.npy`` holds exactly that array (float32); the georeference goes into a
-  sidecar ``<name>.json`` (``{"x0", "y0", "dx", "dy", "crs"}``).
-* GeoTIFF (via tifffile) is stored north-up as GeoTIFF expects (first row =
-  north), with ModelPixelScale, ModelTiepoint and a GeoKeyDirectory saying
-  PixelIsPoint in a user-defined projected frame (metres). Reading accepts
-  PixelIsArea files (e.g. HiRISE DTMs) too, shifting by half a pixel, and
-  turns the GDAL nodata value (and anything below -1e30) into NaN.
+  sidecar ``<name>.json`` (``{"x0", "y0", "dx", "dy", "crs", "georef"}``).
+* Every other format goes through rasterio / GDAL (:mod:`landsafe.terrain.raster`):
+  any GDAL raster is read (GeoTIFF of every compression, tiled, BigTIFF, ...),
+  with its CRS, scale/offset, nodata (as NaN) and anisotropic pixels; a
+  geographic (degree) CRS is refused unless ``reproject=True`` warps it to a
+  local metric projection. GeoTIFF is written north-up (first row = north),
+  PixelIsPoint, with the source CRS when a :class:`~landsafe.terrain.raster.Georef`
+  is given, else a local engineering CRS in metres.
 
 :class:`DEMTerrain` makes a raster a terrain: heights by bilinear
 interpolation between the four surrounding samples.
@@ -25,14 +27,9 @@ import numpy as np
 
 from landsafe.terrain.catalogue import Catalogue
 from landsafe.terrain.config import ConfigError
+from landsafe.terrain.raster import Georef, read_dem, write_dem
 
 __all__ = ["DEMTerrain", "dem_window", "save_dem", "load_dem"]
-
-_TAG_SCALE = 33550
-_TAG_TIEPOINT = 33922
-_TAG_GEOKEYS = 34735
-_TAG_NODATA = 42113
-
 
 class DEMTerrain:
     """A terrain whose heights come from a raster (bilinear interpolation).
@@ -52,7 +49,8 @@ class DEMTerrain:
     """
 
     def __init__(self, z, *, x0: float = 0.0, y0: float = 0.0, dx: float = 1.0,
-                 dy: float | None = None, outside: str = "clamp", albedo_value: float = 0.2):
+                 dy: float | None = None, outside: str = "clamp", albedo_value: float = 0.2,
+                 georef=None):
         z = np.asarray(z, dtype=np.float64)
         if z.ndim != 2 or min(z.shape) < 2:
             raise ConfigError(f"DEM shape {z.shape}: expected a 2-D raster of at least 2 x 2")
@@ -66,6 +64,7 @@ class DEMTerrain:
         self.outside = outside
         self.albedo_value = float(albedo_value)
         self.catalogue = Catalogue()
+        self.georef = georef
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -118,108 +117,115 @@ def dem_window(terrain, *, x0: float, y0: float, dx: float, nx: int, ny: int,
     return np.asarray(terrain.height(xs[None, :], ys[:, None]), dtype=np.float32)
 
 
-def save_dem(path, z, *, x0: float, y0: float, dx: float, dy: float | None = None) -> Path:
-    """Write a DEM raster (row 0 = south) as ``.npy`` (+ ``.json``) or GeoTIFF (atomic)."""
+def save_dem(path, z, *, x0: float, y0: float, dx: float, dy: float | None = None,
+             georef: Georef | None = None) -> Path:
+    """Write a DEM raster (row 0 = south) as ``.npy`` (+ ``.json``) or GeoTIFF (atomic).
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.npy`` (array + sidecar ``.json``) or ``.tif`` / ``.tiff``.
+    z : array_like, shape (ny, nx)
+        Heights (m), row 0 = south; stored as float32.
+    x0, y0, dx, dy : float
+        Local coordinates (m) of ``z[0, 0]`` and the spacing; ``dy`` defaults to ``dx``.
+    georef : Georef, optional
+        Where the local frame lies on the source map (kept in the sidecar / GeoTIFF).
+    """
     from landsafe.terrain.fileio import atomic_path, atomic_write_text
 
     path = Path(path)
     dy = dx if dy is None else dy
-    z = np.asarray(z, dtype=np.float32)
     suffix = path.suffix.lower()
     if suffix == ".npy":
+        z = np.asarray(z, dtype=np.float32)
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
                 np.save(fh, z)
-        atomic_write_text(path.with_suffix(".json"), json.dumps(
-            {"x0": x0, "y0": y0, "dx": dx, "dy": dy, "crs": "landsafe terrain frame (m)",
-             "rows": "row 0 = south (y0)"}, indent=2))
+        side = {"x0": x0, "y0": y0, "dx": dx, "dy": dy, "crs": "landsafe terrain frame (m)",
+                "rows": "row 0 = south (y0)",
+                "georef": None if georef is None else georef.to_dict()}
+        atomic_write_text(path.with_suffix(".json"), json.dumps(side, indent=2))
     elif suffix in (".tif", ".tiff"):
-        import tifffile
-
-        ny = z.shape[0]
-        geokeys = (1, 1, 0, 3, 1024, 0, 1, 1, 1025, 0, 1, 2, 3072, 0, 1, 32767)
-        extratags = [
-            (_TAG_SCALE, "d", 3, (dx, dy, 0.0), True),
-            (_TAG_TIEPOINT, "d", 6, (0.0, 0.0, 0.0, x0, y0 + (ny - 1) * dy, 0.0), True),
-            (_TAG_GEOKEYS, "H", len(geokeys), geokeys, True),
-            (_TAG_NODATA, "s", 0, "nan", True),
-        ]
-        with atomic_path(path) as tmp:
-            tifffile.imwrite(tmp, np.ascontiguousarray(z[::-1]), extratags=extratags)
+        write_dem(path, z, x0=x0, y0=y0, dx=dx, dy=dy, georef=georef)
     else:
-        raise ConfigError(f"{path}: unsupported DEM format {suffix!r}; expected .npy, .tif, .tiff")
+        raise ConfigError(f"{path}: unsupported DEM output format {suffix!r}; "
+                          "expected .npy, .tif, .tiff")
     return path
 
 
-def load_dem(path, *, x0: float | None = None, y0: float | None = None,
-             dx: float | None = None, outside: str = "clamp") -> DEMTerrain:
-    """Read a DEM (``.npy`` with optional sidecar ``.json``, or GeoTIFF) as a terrain.
+def load_dem(path, *, reproject: bool = False, centre=None, size_m=None, band: int = 1,
+             resolution_m=None, x0: float | None = None, y0: float | None = None,
+             dx: float | None = None, dy: float | None = None,
+             outside: str = "clamp") -> DEMTerrain:
+    """Read a DEM as a terrain: ``.npy`` (+ sidecar ``.json``) or any GDAL raster.
 
-    Explicit ``x0``/``y0``/``dx`` override the file's georeference; a bare
-    ``.npy`` without sidecar is centred on the origin with ``dx = 1`` m.
+    Parameters
+    ----------
+    path : str or Path
+        The DEM file.
+    reproject, centre, size_m, band, resolution_m
+        Passed to :func:`landsafe.terrain.raster.read_dem` (not for ``.npy``).
+    x0, y0, dx, dy : float, optional
+        Override the file's node origin (m) and spacing (m); each applies
+        alone (``dx`` no longer forces ``dy``). The georef is re-expressed
+        so cells still map to the same source positions.
+    outside : {"clamp", "nan"}
+        See :class:`DEMTerrain`.
+
+    Notes
+    -----
+    A bare ``.npy`` without sidecar is centred on the origin with 1 m spacing.
     """
     path = Path(path)
     if not path.exists():
         raise ConfigError(f"{path}: no such file")
-    suffix = path.suffix.lower()
-    geo: dict = {}
-    if suffix == ".npy":
-        z = np.load(path, allow_pickle=False)
-        side = path.with_suffix(".json")
-        if side.exists():
-            geo = json.loads(side.read_text())
-    elif suffix in (".tif", ".tiff"):
-        z, geo = _read_geotiff(path)
+    if path.suffix.lower() == ".npy":
+        if (reproject or centre is not None or size_m is not None or band != 1
+                or resolution_m is not None):
+            raise ConfigError(f"{path}: reproject, centre, size_m, band and resolution_m "
+                              "apply to GDAL rasters, not to .npy")
+        z, gx0, gy0, gdx, gdy, georef = _read_npy(path)
     else:
-        raise ConfigError(f"{path}: unsupported DEM format {suffix!r}; expected .npy, .tif, .tiff")
-    z = np.asarray(z, dtype=np.float64)
+        r = read_dem(path, reproject=reproject, centre=centre, size_m=size_m, band=band,
+                     resolution_m=resolution_m)
+        z, gx0, gy0, gdx, gdy, georef = r.z, r.x0, r.y0, r.dx, r.dy, r.georef
+    nx0 = gx0 if x0 is None else float(x0)
+    ny0 = gy0 if y0 is None else float(y0)
+    ndx = gdx if dx is None else float(dx)
+    ndy = gdy if dy is None else float(dy)
+    if georef is not None and (nx0, ny0, ndx, ndy) != (gx0, gy0, gdx, gdy):
+        if not (ndx > 0 and ndy > 0):
+            raise ConfigError(f"DEM spacing dx = {ndx!r}, dy = {ndy!r}: expected numbers > 0")
+        # New local (x, y) -> file's local: x_old = gx0 + (x - nx0) gdx / ndx.
+        sx, sy = gdx / ndx, gdy / ndy
+        new_to_old = np.array([[sx, 0.0, gx0 - nx0 * sx], [0.0, sy, gy0 - ny0 * sy],
+                               [0.0, 0.0, 1.0]])
+        georef = georef.composed(new_to_old, {"overrides": {"x0": x0, "y0": y0, "dx": dx,
+                                                            "dy": dy}})
+    return DEMTerrain(z, x0=nx0, y0=ny0, dx=ndx, dy=ndy, outside=outside, georef=georef)
+
+
+def _read_npy(path: Path):
+    """``(z, x0, y0, dx, dy, georef)`` of a ``.npy`` DEM and its optional sidecar."""
+    try:
+        z = np.asarray(np.load(path, allow_pickle=False), dtype=np.float64)
+    except (ValueError, OSError) as exc:
+        raise ConfigError(f"{path}: not a readable .npy array ({exc})") from None
     if z.ndim != 2:
         raise ConfigError(f"{path}: DEM has shape {z.shape}, expected 2-D")
     z = np.where(z < -1e30, np.nan, z)
-    ddx = float(dx if dx is not None else geo.get("dx", 1.0))
-    ddy = float(dx if dx is not None else geo.get("dy", ddx))
+    geo: dict = {}
+    side = path.with_suffix(".json")
+    if side.exists():
+        try:
+            geo = json.loads(side.read_text())
+        except ValueError as exc:
+            raise ConfigError(f"{side}: not valid JSON ({exc})") from None
+    dx = float(geo.get("dx", 1.0))
+    dy = float(geo.get("dy", dx))
     ny, nx = z.shape
-    gx0 = geo.get("x0", -0.5 * (nx - 1) * ddx)
-    gy0 = geo.get("y0", -0.5 * (ny - 1) * ddy)
-    return DEMTerrain(z, x0=gx0 if x0 is None else x0, y0=gy0 if y0 is None else y0, dx=ddx,
-                      dy=ddy, outside=outside)
-
-
-def _read_geotiff(path: Path):
-    import tifffile
-
-    with tifffile.TiffFile(path) as tf:
-        page = tf.pages[0]
-        z = page.asarray()
-        tags = page.tags
-        geo: dict = {}
-        if z.ndim == 3:  # multi-sample: take the first band
-            z = z[..., 0]
-        z = np.asarray(z, dtype=np.float64)
-        nodata = tags.get(_TAG_NODATA)
-        if nodata is not None:
-            try:
-                nd = float(str(nodata.value).strip("\x00 "))
-                if not np.isnan(nd):
-                    z = np.where(z == nd, np.nan, z)
-            except ValueError:
-                pass
-        scale = tags.get(_TAG_SCALE)
-        tie = tags.get(_TAG_TIEPOINT)
-        if scale is not None and tie is not None:
-            sx, sy = float(scale.value[0]), float(scale.value[1])
-            ti, tj, _, tx, ty = (float(v) for v in tie.value[:5])
-            is_point = False
-            keys = tags.get(_TAG_GEOKEYS)
-            if keys is not None:
-                kv = list(keys.value)
-                for k in range(4, len(kv) - 3, 4):
-                    if kv[k] == 1025 and kv[k + 1] == 0:
-                        is_point = kv[k + 3] == 2
-            shift = 0.0 if is_point else 0.5  # PixelIsArea: the tiepoint is a pixel corner
-            ny = z.shape[0]
-            # Raster pixel (col c, row r) centre: x = tx + (c - ti + shift) sx,
-            # y = ty - (r - tj + shift) sy; row ny-1 is the south edge.
-            geo = {"dx": sx, "dy": sy, "x0": tx + (0 - ti + shift) * sx,
-                   "y0": ty - (ny - 1 - tj + shift) * sy}
-    return z[::-1].copy(), geo
+    x0 = float(geo.get("x0", -0.5 * (nx - 1) * dx))
+    y0 = float(geo.get("y0", -0.5 * (ny - 1) * dy))
+    georef = Georef.from_dict(geo["georef"]) if geo.get("georef") else None
+    return z, x0, y0, dx, dy, georef

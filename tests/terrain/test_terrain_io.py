@@ -51,6 +51,7 @@ def test_dem_round_trip_and_bilinear(tmp_path, suffix):
 
 
 def test_geotiff_pixel_is_area_and_nodata(tmp_path):
+    """A GeoTIFF written by another tool (tifffile, raw GeoKeys), PixelIsArea, no CRS."""
     z = np.arange(12, dtype=np.float32).reshape(3, 4)  # first row = north in the file
     z[0, 0] = -9999.0
     keys = (1, 1, 0, 3, 1024, 0, 1, 1, 1025, 0, 1, 1, 3072, 0, 1, 32767)  # PixelIsArea
@@ -60,12 +61,15 @@ def test_geotiff_pixel_is_area_and_nodata(tmp_path):
         (34735, "H", len(keys), keys, True),
         (42113, "s", 0, "-9999", True)])
     dem = load_dem(tmp_path / "a.tif")
-    # Pixel centres: x = 100 + 1 + 2 i; north row centre y = 499, south row y = 495.
-    assert (dem.x0, dem.y0, dem.dx) == (101.0, 495.0, 2.0)
-    assert dem.height(np.array([103.0]), np.array([495.0]))[0] == pytest.approx(9.0)
-    assert np.isnan(dem.height(np.array([101.0]), np.array([499.0]))[0])
+    # Pixel centres: X = 100 + 1 + 2 i; north row centre Y = 499, south row Y = 495. The
+    # local origin is the raster centre (X, Y) = (104, 497) of the file's own frame.
+    assert (dem.x0, dem.y0, dem.dx, dem.dy) == (101.0 - 104.0, 495.0 - 497.0, 2.0, 2.0)
+    assert dem.georef.to_source(dem.x0, dem.y0) == (101.0, 495.0)
+    x, y = dem.georef.from_source(np.array([103.0, 101.0]), np.array([495.0, 499.0]))
+    assert dem.height(x[:1], y[:1])[0] == pytest.approx(9.0)
+    assert np.isnan(dem.height(x[1:], y[1:])[0])
     (tmp_path / "x.png").write_bytes(b"not a dem")
-    with pytest.raises(ConfigError, match="unsupported DEM format"):
+    with pytest.raises(ConfigError, match="x.png: not a raster"):
         DEMTerrain.from_file(tmp_path / "x.png")
     with pytest.raises(ConfigError, match="no such file"):
         load_dem(tmp_path / "missing.tif")
