@@ -75,6 +75,21 @@ def test_geotiff_pixel_is_area_and_nodata(tmp_path):
         load_dem(tmp_path / "missing.tif")
 
 
+def test_legacy_pixel_is_point_geotiff(tmp_path):
+    """A GeoTIFF as landsafe wrote them before rasterio (tifffile, PixelIsPoint tiepoint on the
+    NW node, no CRS): nodes land on the file's coordinates, no half-pixel shift."""
+    z = np.arange(12, dtype=np.float32).reshape(3, 4)  # first row = north
+    keys = (1, 1, 0, 3, 1024, 0, 1, 1, 1025, 0, 1, 2, 3072, 0, 1, 32767)  # PixelIsPoint
+    tifffile.imwrite(tmp_path / "p.tif", z, extratags=[
+        (33550, "d", 3, (0.5, 0.5, 0.0), True),
+        (33922, "d", 6, (0, 0, 0, -10.0, 21.0, 0.0), True),
+        (34735, "H", len(keys), keys, True)])
+    dem = load_dem(tmp_path / "p.tif")
+    assert dem.georef.to_source(dem.x0, dem.y0) == (-10.0, 20.0)  # SW node
+    assert (dem.dx, dem.dy) == (0.5, 0.5)
+    np.testing.assert_array_equal(dem.z, z[::-1])
+
+
 def test_dem_terrain_outside_and_errors():
     dem = DEMTerrain(np.array([[0.0, 1.0], [2.0, 3.0]]), x0=0, y0=0, dx=1)
     assert dem.height(np.array([0.5]), np.array([0.5]))[0] == pytest.approx(1.5)
