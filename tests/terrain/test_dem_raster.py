@@ -302,6 +302,8 @@ def test_window_equals_slice_of_full_read(jacksboro_files):
     np.testing.assert_allclose(j, np.round(j), atol=1e-6)
     i, j = np.round(i).astype(int), np.round(j).astype(int)
     assert np.array_equal(win.z, full.z[j[0]:j[-1] + 1, i[0]:i[-1] + 1], equal_nan=True)
+    # Only that window was read from the file.
+    assert (win.georef.source["window"]["width"], win.georef.source["window"]["height"]) == (nx, ny)
 
 
 def test_window_geographic_reprojected(jacksboro, jacksboro_files):
@@ -310,6 +312,8 @@ def test_window_geographic_reprojected(jacksboro, jacksboro_files):
     dem = load_dem(jacksboro_files["wgs84"], reproject=True, centre=(lon, lat), size_m=5000.0)
     ny, nx = dem.z.shape
     assert abs(nx - 5000 / dem.dx) <= 1 and abs(ny - 5000 / dem.dy) <= 1
+    read = dem.georef.source["window"]  # source pixels read: the footprint plus a margin
+    assert read["width"] <= nx + 8 and read["height"] <= ny + 8
     lon0, lat0 = _node_to_lonlat(dem, "EPSG:4326").transform(*dem.georef.to_source(0.0, 0.0))
     assert (lon0, lat0) == (pytest.approx(lon, abs=1e-9), pytest.approx(lat, abs=1e-9))
     # The centre node sits exactly on the source pixel centre (200, 150).
