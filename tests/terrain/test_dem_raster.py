@@ -13,7 +13,7 @@ import pyproj
 import pytest
 import rasterio
 import tifffile
-from conftest import write_geotiff
+from _terrain_helpers import write_geotiff
 from rasterio.crs import CRS
 from rasterio.transform import Affine, from_origin
 
