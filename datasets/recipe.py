@@ -68,6 +68,7 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
+from landsafe.terrain.tables import tier_of_altitude
 
 __all__ = [
     "Recipe",
@@ -93,20 +94,6 @@ __all__ = [
 
 #: Split names, in the order terrains are numbered.
 SPLITS = ("train", "val", "test")
-
-#: Paper Table 2: tier 1 above 8 km (radar), tier 2 8 km - 1 km (radar + camera),
-#: tier 3 below 1 km (radar + camera + lidar).
-TIER_FLOORS_M = (8000.0, 1000.0)
-
-
-def tier_of_altitude(altitude_m: float) -> int:
-    """Sensor tier of an altitude, Table 2 of the paper (1, 2 or 3)."""
-    if altitude_m > TIER_FLOORS_M[0]:
-        return 1
-    if altitude_m > TIER_FLOORS_M[1]:
-        return 2
-    return 3
-
 
 @dataclass
 class Splits:

@@ -54,7 +54,7 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
-from landsafe.terrain.tables import SENSORS, TIER_SENSORS
+from landsafe.terrain.tables import SENSORS, TIER_FLOORS_M, TIER_SENSORS, tier_of_altitude
 
 __all__ = ["RadarSpec", "CameraSpec", "LidarSpec", "TierSpec", "SensorRig", "SENSORS"]
 
@@ -289,8 +289,8 @@ class TierSpec:
     tier (8000 m is tier 2, 1000 m is tier 3).
     """
 
-    tier2_top: float = field(default=8000.0, metadata=bounds(0.0, 1e6))
-    tier3_top: float = field(default=1000.0, metadata=bounds(0.0, 1e6))
+    tier2_top: float = field(default=TIER_FLOORS_M[0], metadata=bounds(0.0, 1e6))
+    tier3_top: float = field(default=TIER_FLOORS_M[1], metadata=bounds(0.0, 1e6))
 
     def __post_init__(self):
         validate(self, _path="tiers")
@@ -343,11 +343,7 @@ class SensorRig:
 
     def tier(self, altitude: float) -> int:
         """Tier (1, 2, 3) of an altitude above ground, metres (Table 2)."""
-        if altitude > self.tiers.tier2_top:
-            return 1
-        if altitude > self.tiers.tier3_top:
-            return 2
-        return 3
+        return tier_of_altitude(altitude, floors=(self.tiers.tier2_top, self.tiers.tier3_top))
 
     def active(self, altitude: float) -> tuple[str, ...]:
         """Sensor names active at ``altitude`` (Table 2)."""

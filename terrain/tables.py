@@ -15,6 +15,8 @@ __all__ = [
     "TIERS",
     "TIER_KEYS",
     "TIER_SENSORS",
+    "TIER_FLOORS_M",
+    "tier_of_altitude",
     "FEATURES_BY_TIER",
     "ALL_FEATURES",
     "FEATURE_SENSOR",
@@ -36,6 +38,29 @@ TIER_SENSORS: dict[int, tuple[str, ...]] = {
     2: ("radar", "camera"),
     3: ("radar", "camera", "lidar"),
 }
+
+#: Table 2's tier floors (altitude above ground, m): tier 1 above 8 km, tier 2 from
+#: 8 km down to 1 km, tier 3 below 1 km. A floor belongs to the lower tier.
+TIER_FLOORS_M: tuple[float, float] = (8000.0, 1000.0)
+
+
+def tier_of_altitude(altitude_m: float, *, floors: tuple[float, float] = TIER_FLOORS_M) -> int:
+    """Sensor tier (1, 2 or 3) of an altitude above ground, Table 2 of the paper.
+
+    Parameters
+    ----------
+    altitude_m : float
+        Altitude above the ground, metres.
+    floors : (tier2_top, tier3_top)
+        Tier boundaries, metres (default :data:`TIER_FLOORS_M`); a boundary
+        altitude belongs to the lower tier (8000 m is tier 2, 1000 m tier 3).
+    """
+    if altitude_m > floors[0]:
+        return 1
+    if altitude_m > floors[1]:
+        return 2
+    return 3
+
 
 #: Sensor names, in the order of Table 1 (all three fly in tier 3).
 SENSORS: tuple[str, ...] = TIER_SENSORS[3]
