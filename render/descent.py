@@ -7,10 +7,17 @@ is the only pose onboard code may see (:func:`frame_meta`).
 
 Altitude schedule (altitude above the ground at the target, ``ground_z``):
 
-1. parachute: constant vertical speed ``parachute_speed`` from
-   ``start_altitude`` down to ``powered_altitude``;
+1. parachute (``body = "mars"``) or, on a body without an atmosphere
+   (``"moon"``), a thrust-held constant-rate phase: constant vertical speed
+   ``parachute_speed`` from ``start_altitude`` down to ``powered_altitude``;
 2. powered descent: constant deceleration from ``parachute_speed`` to
-   ``touchdown_speed`` reached at altitude 0.
+   ``touchdown_speed`` reached at altitude 0. The engines' vertical thrust
+   acceleration is the deceleration plus the body's gravity ``gravity_m_s2``
+   (:attr:`DescentSpec.thrust_acceleration`).
+
+The body (:mod:`landsafe.terrain.bodies`) gives the defaults of
+``gravity_m_s2`` and ``drift_speed`` (Mars 6 m/s of wind drift under the
+parachute, the Moon none).
 
 Lateral motion (horizontal position minus the target):
 
@@ -62,6 +69,8 @@ import numpy as np
 
 from landsafe.render.geometry import Sun
 from landsafe.render.sensors import SensorRig
+from landsafe.terrain.bodies import BODIES, DEFAULT_BODY
+from landsafe.terrain.bodies import body as body_preset
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
@@ -94,7 +103,8 @@ class DescentSpec:
     powered_altitude: float = field(default=1500.0, metadata=bounds(1.0, 1e6))
     touchdown_speed: float = field(default=0.75, metadata=bounds(0.0, 1e4, doc="m/s"))
     end_altitude: float = field(default=3.0, metadata=bounds(0.0, 1e6, doc="last frame"))
-    drift_speed: float = field(default=6.0, metadata=bounds(0.0, 1e3, doc="wind drift m/s"))
+    drift_speed: float | None = field(default=None, metadata=bounds(
+        0.0, 1e3, doc="wind drift m/s; default the body's (Mars 6, Moon 0)"))
     divert_m: float = field(default=100.0, metadata=bounds(0.0, 1e5))
     jitter_deg: float = field(default=3.0, metadata=bounds(0.0, 45.0, doc="max off-nadir"))
     jitter_period_min_s: float = field(default=4.0, metadata=bounds(0.01, 1e4))
@@ -118,9 +128,17 @@ class DescentSpec:
         "nadir", "target", doc="boresight; default nadir if approach_deg = 0 else target"))
     divert_max_m: float = field(default=300.0, metadata=bounds(
         0.0, 1e5, doc="max lateral divert at powered-descent ignition"))
+    body: str = field(default=DEFAULT_BODY, metadata=choices(*BODIES, doc="planetary body"))
+    gravity_m_s2: float | None = field(default=None, metadata=bounds(
+        0.0, 100.0, doc="surface gravity; default the body's"))
 
     def __post_init__(self):
         object.__setattr__(self, "frame_altitudes", tuple(float(a) for a in self.frame_altitudes))
+        preset = body_preset(self.body, what="descent.body")
+        if self.drift_speed is None:
+            object.__setattr__(self, "drift_speed", preset.drift_speed_m_s)
+        if self.gravity_m_s2 is None:
+            object.__setattr__(self, "gravity_m_s2", preset.gravity_m_s2)
         validate(self, _path="descent")
         if self.pointing == "nadir" and self.approach_deg > 0.0:
             raise ConfigError(
@@ -160,6 +178,33 @@ class DescentSpec:
     def deceleration(self) -> float:
         """Powered-phase deceleration, m/s^2 (parachute speed to touchdown speed)."""
         return (self.parachute_speed**2 - self.touchdown_speed**2) / (2.0 * self.powered_altitude)
+
+    @property
+    def thrust_acceleration(self) -> float:
+        """Powered-phase vertical thrust acceleration, m/s^2: deceleration plus gravity."""
+        return self.deceleration + self.gravity_m_s2
+
+    @property
+    def first_phase(self) -> str:
+        """``"parachute"`` on a body with an atmosphere, else ``"constant_rate"``."""
+        return "parachute" if body_preset(self.body).parachute else "constant_rate"
+
+    def phases(self) -> dict:
+        """The altitude law's phases and the thrust each needs (JSON-able, m, s, m/s^2).
+
+        The constant-rate phase holds its speed by thrust equal to gravity; under a
+        parachute the drag does (thrust 0).
+        """
+        first_thrust = 0.0 if self.first_phase == "parachute" else self.gravity_m_s2
+        return {
+            "gravity_m_s2": self.gravity_m_s2,
+            self.first_phase: {"speed_m_s": self.parachute_speed,
+                               "until_altitude_m": self.powered_altitude,
+                               "thrust_acceleration_m_s2": first_thrust},
+            "powered": {"deceleration_m_s2": self.deceleration,
+                        "thrust_acceleration_m_s2": self.thrust_acceleration,
+                        "touchdown_speed_m_s": self.touchdown_speed},
+        }
 
     @property
     def touchdown_time(self) -> float:
@@ -229,7 +274,31 @@ class DescentSpec:
         for k, v in _RECORDED_IF_SET.items():
             if d[k] == v:
                 del d[k]
+        # the body and its gravity only where they are not the Mars defaults (the records
+        # of Mars descents, and so the datasets' bytes, stay as they were)
+        if d["gravity_m_s2"] == body_preset(self.body).gravity_m_s2:
+            del d["gravity_m_s2"]
+        if d["body"] == DEFAULT_BODY:
+            del d["body"]
         return d
+
+    def replace(self, **changes) -> DescentSpec:
+        """A copy with ``changes`` applied (validated). A new ``body`` re-derives the
+        fields that held the old body's defaults (``drift_speed``, ``gravity_m_s2``)."""
+        base = to_mapping(self)
+        if changes.get("body", self.body) != self.body:
+            old = body_preset(self.body)
+            for key, default in (("drift_speed", old.drift_speed_m_s),
+                                 ("gravity_m_s2", old.gravity_m_s2)):
+                if base[key] == default:
+                    base[key] = None
+        return from_mapping(DescentSpec, {**base, **changes})
+
+    @property
+    def records_body(self) -> bool:
+        """Whether :meth:`to_dict` records a body or gravity (not the Mars defaults)."""
+        d = self.to_dict()
+        return "body" in d or "gravity_m_s2" in d
 
     @classmethod
     def from_mapping(cls, data) -> DescentSpec:
@@ -386,7 +455,7 @@ class Descent:
         elif not isinstance(spec, DescentSpec):
             spec = from_mapping(DescentSpec, spec)
         if overrides:
-            spec = from_mapping(DescentSpec, {**to_mapping(spec), **overrides})
+            spec = spec.replace(**overrides)
         self.spec = spec
         self.target = np.asarray(target, dtype=float).reshape(2)
         self.ground_z = float(ground_z)
@@ -636,7 +705,8 @@ class Descent:
     def to_dict(self) -> dict:
         """JSON-able record: spec, initial ``target``, ``ground_z``, seeds and, once
         re-planned, ``retargets`` = ``[[time_s, x, y], ...]`` (:meth:`from_dict`
-        replays them)."""
+        replays them); off the Mars defaults also ``phases``
+        (:meth:`DescentSpec.phases`: gravity, each phase's thrust acceleration)."""
         d = {
             "spec": self.spec.to_dict(),
             "target": self.initial_target.tolist(),
@@ -645,6 +715,8 @@ class Descent:
         }
         if self.retargets:
             d["retargets"] = [[t, float(p[0]), float(p[1])] for t, p in self.retargets]
+        if self.spec.records_body:  # Mars records stay as they were (datasets' bytes)
+            d["phases"] = self.spec.phases()
         return d
 
     @classmethod
