@@ -5,6 +5,7 @@
 >>> descent = Descent(seed=1)               # 10 km -> touchdown
 >>> obs = render_frame(terrain, descent.frames[-5], rig, Sun(30, 135), seed=7)
 >>> obs.camera, obs.lidar_range, obs.radar_range, obs.meta, obs.truth
+>>> obs = render_view(terrain, ((0, -300, 600), (0, 0, 0)), Sun(30, 135))  # one pose
 
 Mitsuba is imported only when something is rendered.
 """
@@ -36,6 +37,7 @@ __all__ = [
     "frame_meta",
     "random_sun",
     "render_frame",
+    "render_view",
 ]
 
 
@@ -44,4 +46,8 @@ def __getattr__(name):
         from landsafe.render.render import render_frame
 
         return render_frame
+    if name == "render_view":
+        from landsafe.render.view import render_view
+
+        return render_view
     raise AttributeError(f"module 'landsafe.render' has no attribute {name!r}")

@@ -80,10 +80,10 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
-from landsafe.terrain.frames import NADIR, rotation_matrix
+from landsafe.terrain.frames import NADIR, nadir_pose, rotation_matrix
 from landsafe.terrain.tables import SENSORS
 
-__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta", "look_at",
+__all__ = ["DescentSpec", "Descent", "Frame", "as_pose", "frame_meta", "look_at",
            "random_sun"]
 
 
@@ -365,6 +365,60 @@ class Frame:
     velocity: np.ndarray
     ground_z: float = 0.0
 
+    @classmethod
+    def from_pose(cls, pose, *, terrain=None, ground_z: float | None = None,
+                  rig: SensorRig | None = None, nav_pose=None, velocity=(0.0, 0.0, 0.0),
+                  angular_rate=(0.0, 0.0, 0.0), nav_angular_rate=None,
+                  nav_altitude: float | None = None, index: int = 0,
+                  time: float = 0.0) -> Frame:
+        """The frame of one sensor pose, its altitude, tier and sensors derived.
+
+        Parameters
+        ----------
+        pose : ndarray (4, 4), ``(position, look_at_point)`` or position (3,)
+            World-from-sensor pose (see :func:`as_pose`), terrain frame, m.
+        terrain : object with ``height(x, y)``, optional
+            Gives ``ground_z``: the ground straight below the sensor's position.
+        ground_z : float, optional
+            The altitude datum, m (instead of ``terrain``). As in a :class:`Descent`,
+            ``altitude = z - ground_z``.
+        rig : SensorRig, default ``SensorRig()``
+            Its tiers give ``tier`` and ``active`` (Table 2), as a descent's frames.
+        nav_pose : pose, optional
+            Navigation estimate (same forms as ``pose``); default the true pose.
+        velocity : (3,) m/s, terrain frame
+        angular_rate : (3,) rad/s, body frame
+        nav_angular_rate : (3,), optional
+            IMU estimate; default ``angular_rate``.
+        nav_altitude : float, optional
+            Altimeter estimate, m; default the true altitude.
+        index, time : int, float (s)
+        """
+        pose = as_pose(pose)
+        if ground_z is None:
+            if terrain is None:
+                raise ConfigError("Frame.from_pose: give terrain (the ground below the pose) "
+                                  "or ground_z (the altitude datum, m)")
+            x, y = pose[0, 3], pose[1, 3]
+            ground_z = float(np.asarray(terrain.height(np.array([x]), np.array([y])))[0])
+        ground_z = float(ground_z)
+        altitude = float(pose[2, 3] - ground_z)
+        if not altitude > 0.0:
+            raise ConfigError(f"Frame.from_pose: the pose is {altitude:.6g} m above the ground "
+                              f"below it (z = {pose[2, 3]:.6g} m, ground {ground_z:.6g} m); "
+                              "expected above it")
+        rig = rig if rig is not None else SensorRig()
+        rate = np.asarray(angular_rate, dtype=float).reshape(3)
+        return cls(
+            index=int(index), time=float(time), altitude=altitude, tier=rig.tier(altitude),
+            pose=pose, nav_pose=pose.copy() if nav_pose is None else as_pose(nav_pose),
+            active=rig.active(altitude), angular_rate=rate,
+            nav_angular_rate=rate.copy() if nav_angular_rate is None
+            else np.asarray(nav_angular_rate, dtype=float).reshape(3),
+            nav_altitude=altitude if nav_altitude is None else float(nav_altitude),
+            velocity=np.asarray(velocity, dtype=float).reshape(3), ground_z=ground_z,
+        )
+
     def truth(self) -> dict:
         """True state of the frame (JSON-able; scoring only)."""
         return {
@@ -406,6 +460,43 @@ def look_at(position, point, heading: float = 0.0) -> np.ndarray:
 
 def _vee(m: np.ndarray) -> np.ndarray:
     return np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) * 0.5
+
+
+def as_pose(pose) -> np.ndarray:
+    """A world-from-sensor pose, 4x4 float, from any of its accepted forms.
+
+    Parameters
+    ----------
+    pose : array_like
+        * (4, 4): the pose itself (rotation orthonormal, last row ``0 0 0 1``);
+        * (2, 3): ``(position, look_at_point)``, m: boresight from the position to
+          the point, image up toward north (:func:`look_at` with heading 0);
+        * (3,): a position, m: a nadir sensor, north up
+          (:func:`~landsafe.terrain.frames.nadir_pose`).
+    """
+    try:
+        a = np.asarray(pose, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError("pose: expected a 4x4 matrix, (position, look_at) or a position "
+                          "(3,)") from None
+    if a.shape == (4, 4):
+        out = a.copy()
+        r = out[:3, :3]
+        if not (np.allclose(r.T @ r, np.eye(3), atol=1e-6) and np.allclose(out[3], [0, 0, 0, 1])):
+            raise ConfigError("pose: a 4x4 world-from-sensor matrix needs an orthonormal "
+                              "rotation and a last row 0 0 0 1")
+    elif a.shape == (2, 3):
+        out = np.eye(4)
+        out[:3, :3] = look_at(a[0], a[1])
+        out[:3, 3] = a[0]
+    elif a.shape == (3,):
+        out = nadir_pose(a)
+    else:
+        raise ConfigError(f"pose: shape {a.shape}: expected (4, 4), (position, look_at) "
+                          "= (2, 3) or a position (3,)")
+    if not np.all(np.isfinite(out)):
+        raise ConfigError("pose: expected finite numbers")
+    return out
 
 
 def _small_rotation(v: np.ndarray) -> np.ndarray:

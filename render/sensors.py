@@ -45,6 +45,7 @@ import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 
+from landsafe.terrain.bodies import body as body_preset
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
@@ -335,6 +336,11 @@ class SensorRig:
             cur = getattr(self, name)
             out[name] = replace(cur, **value) if isinstance(value, dict) else value
         return replace(self, **out)
+
+    def for_body(self, body) -> SensorRig:
+        """Copy with the camera photometry of a planetary body preset (BSDF, limb
+        darkening, sun irradiance; :meth:`landsafe.terrain.bodies.Body.rig_defaults`)."""
+        return self.replace(**body_preset(body).rig_defaults())
 
     def spec(self, name: str):
         if name not in SENSORS:

@@ -19,9 +19,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from landsafe.datasets.recipe import tier_of_altitude
 from landsafe.datasets.renderer import assemble_sample
 from landsafe.datasets.sampling import draw_sun, draw_terrain_spec
+from landsafe.terrain.tables import tier_of_altitude
 
 FAKE = "_datasets_helpers:FakeRenderer"
 TESTS = str(Path(__file__).resolve().parent)

@@ -6,6 +6,7 @@ import numpy as np
 
 from landsafe.render.descent import Frame
 from landsafe.terrain.frames import nadir_pose
+from landsafe.terrain.tables import tier_of_altitude
 
 
 class Plane:
@@ -73,7 +74,7 @@ def make_frame(pose, *, active=("radar", "camera", "lidar"), nav_pose=None, alti
     """A Frame with a given true pose (nav pose defaults to the true pose)."""
     pose = np.asarray(pose, float)
     alt = float(pose[2, 3] - ground_z) if altitude is None else float(altitude)
-    tier = 1 if alt > 8000 else 2 if alt > 1000 else 3
+    tier = tier_of_altitude(alt)
     return Frame(index=index, time=0.0, altitude=alt, tier=tier, pose=pose,
                  nav_pose=pose.copy() if nav_pose is None else np.asarray(nav_pose, float),
                  active=tuple(active), angular_rate=np.asarray(angular_rate, float),
