@@ -93,11 +93,15 @@ def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
     incomplete = "" if len(lines) == planned else (
         f"\n**Incomplete:** {len(lines)} of {planned} planned samples are present; "
         "rerun the build command to render the rest.\n")
+    body_text = "Mars-like" if r.body in (None, "mars") else f"{r.body.capitalize()}-like"
+    body_line = "" if r.body is None else (
+        f"- planetary body `{r.body}` (landsafe.terrain.bodies: gravity, sun elevations, "
+        "photometry, rock abundance and descent defaults under the recipe's keys)\n")
     return f"""# Dataset `{r.name}`
 
 {r.description.strip() or "A landsafe descent dataset."}
 
-Rendered descents over procedural Mars-like terrains: per frame, the radar,
+Rendered descents over procedural {body_text} terrains: per frame, the radar,
 descent camera and lidar observations, the per-pixel truth and the
 cell-level landing-safety labels of the frame's safety grid. Rendered by
 {renderer}.
@@ -120,7 +124,7 @@ with at least one such cell out of the split's terrains in that tier:
 ## How it was made
 
 - recipe `{r.name}` (`recipe.toml`, SHA-256 `{r.hash}`), root seed {r.seed}
-- {r.splits.train} train / {r.splits.val} val / {r.splits.test} test terrains,
+{body_line}- {r.splits.train} train / {r.splits.val} val / {r.splits.test} test terrains,
   {r.descent.per_terrain} descent(s) each, frames at altitudes (m): {alts}
 - sun elevation {r.sun.elevation_deg[0]:g}-{r.sun.elevation_deg[1]:g} deg,
   azimuth {r.sun.azimuth_deg[0]:g}-{r.sun.azimuth_deg[1]:g} deg; safety grid

@@ -18,7 +18,7 @@ __all__ = ["main", "build_parser"]
 #: Modules that add subcommands, in the order ``landsafe --help`` lists them.
 COMMAND_MODULES = (
     "landsafe.terrain.cli",
-    "landsafe.render.cli",
+    "landsafe.datasets.render_cli",
     "landsafe.datasets.dataset_cli",
     "landsafe.datasets.evaluation.cli",
     "landsafe.datasets.bench",

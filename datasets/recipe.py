@@ -6,6 +6,7 @@ default would be meaningless; see the dataclasses for defaults and ranges)::
     name = "small"
     description = "..."
     seed = 2026                      # the root seed of every random stream
+    body = "moon"                    # optional: a planetary body preset (below)
 
     [splits]                         # terrains per split (splits are by terrain)
     train = 6
@@ -32,6 +33,13 @@ default would be meaningless; see the dataclasses for defaults and ranges)::
     [lander]                         # landsafe.terrain.LanderSpec fields
     [grid]
     cells = 32                       # safety-grid cells per side (frame_grid)
+
+``body`` (``"mars"`` or ``"moon"``, :mod:`landsafe.terrain.bodies`) sets defaults
+that the recipe's own keys override: ``[sun] elevation_deg``, the camera's
+photometry in ``[rig.camera]`` (``bsdf``, ``limb_darkening``, ``sun_irradiance``),
+``[terrain.spec.rocks] abundance`` and ``[descent.params] body`` (gravity, no
+parachute and no wind drift on the Moon). A recipe without ``body`` is the
+toolkit's defaults (Mars) and records no body.
 
 :func:`load_recipe` accepts a path or the name of a shipped recipe
 (``small``, ``paper``, ``landing``). Everything that can be checked without rendering is
@@ -60,9 +68,12 @@ from typing import Any
 from landsafe.render.descent import DescentSpec
 from landsafe.render.sensors import SensorRig
 from landsafe.terrain import LanderSpec, TerrainSpec
+from landsafe.terrain.bodies import BODIES, merge_defaults
+from landsafe.terrain.bodies import body as body_preset
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
+    choices,
     from_mapping,
     load_toml,
     to_mapping,
@@ -89,7 +100,9 @@ __all__ = [
     "descent_params",
     "sensor_rig",
     "lander_spec",
+    "recipe_meta",
     "terrain_spec_with",
+    "with_body_defaults",
 ]
 
 #: Split names, in the order terrains are numbered.
@@ -229,6 +242,7 @@ class Recipe:
     name: str = "unnamed"
     description: str = ""
     seed: int = field(default=0, metadata=bounds(0, 2**63 - 1))
+    body: str | None = field(default=None, metadata=choices(*BODIES, doc="planetary body"))
     splits: Splits = field(default_factory=Splits)
     terrain: TerrainRecipe = field(default_factory=TerrainRecipe)
     descent: DescentRecipe = field(default_factory=DescentRecipe)
@@ -245,8 +259,12 @@ class Recipe:
 
     # -- derived --------------------------------------------------------------
     def to_mapping(self) -> dict:
-        """Plain nested dict (TOML/JSON-able)."""
-        return to_mapping(self)
+        """Plain nested dict (TOML/JSON-able); no ``body`` key when none is set (the
+        recipes that name none keep their canonical text and hash)."""
+        d = to_mapping(self)
+        if d["body"] is None:
+            del d["body"]
+        return d
 
     def to_toml(self) -> str:
         """Canonical TOML text (sorted keys; what ``recipe.toml`` holds)."""
@@ -268,10 +286,35 @@ def recipe_from_mapping(data: dict, *, check_deep: bool = True) -> Recipe:
     draws, rig, lander, descent parameters) against the terrain and render
     packages' own dataclasses (:func:`check_recipe`).
     """
-    recipe = from_mapping(Recipe, data)
+    recipe = from_mapping(Recipe, with_body_defaults(data))
     if check_deep:
         check_recipe(recipe)
     return recipe
+
+
+def with_body_defaults(data: dict) -> dict:
+    """``data`` with the defaults of its ``body`` merged under its own keys.
+
+    Without a ``body`` key (or ``body`` absent) ``data`` is returned as is. An
+    unknown body is a one-line :class:`ConfigError` naming it and the choices.
+    """
+    if not isinstance(data, dict) or data.get("body") is None:
+        return data
+    preset = body_preset(data["body"])
+    defaults = {
+        "sun": preset.sun_defaults(),
+        "rig": preset.rig_defaults(),
+        "terrain": {"spec": preset.terrain_defaults()},
+        "descent": {"params": {"body": preset.name}},
+    }
+    return merge_defaults(defaults, data)
+
+
+def recipe_meta(recipe: Recipe) -> dict:
+    """What a sample's ``meta.json`` records of the recipe beyond its name and hash:
+    ``body`` when the recipe names one (nothing otherwise: the Mars datasets keep
+    their bytes)."""
+    return {} if recipe.body is None else {"body": recipe.body}
 
 
 # -- recipe -> component configurations -------------------------------------------

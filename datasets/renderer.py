@@ -9,6 +9,10 @@ A renderer is any class ``Renderer(recipe)`` with ``render(task) ->
 SampleData``; :func:`assemble_sample` turns an observation and its labels
 into one in the on-disk schema (:mod:`landsafe.datasets.layers`), so other
 renderers (tests use a cheap synthetic one) write exactly the same layout.
+:func:`render_sample` is the one way a frame becomes a sample (render, safety
+grid, both label sets, metadata, :func:`assemble_sample`): the dataset renderer
+and ``landsafe render frame`` both call it; only the identity differs
+(:func:`sample_identity` for a dataset's task).
 The recipe's random draws (terrain spec, sun, target) are in
 :mod:`landsafe.datasets.sampling`.
 """
@@ -21,12 +25,19 @@ import numpy as np
 
 from landsafe.datasets.layers import label_layers, layer_schema, observation_layers, truth_layers
 from landsafe.datasets.plan import SampleTask
-from landsafe.datasets.recipe import Recipe, descent_params, lander_spec, sensor_rig
+from landsafe.datasets.recipe import (
+    Recipe,
+    descent_params,
+    lander_spec,
+    recipe_meta,
+    sensor_rig,
+)
 from landsafe.datasets.sampling import draw_sun, draw_target, draw_terrain_spec
 from landsafe.datasets.writer import SampleData, dumps_json
 from landsafe.render import Sun, frame_grid
 from landsafe.render._mitsuba import mitsuba
 from landsafe.render.descent import Descent
+from landsafe.render.footprint import DEFAULT_VERTEX_BUDGET
 from landsafe.render.render import render_frame
 from landsafe.terrain import Terrain, TerrainSpec, ground_truth
 from landsafe.terrain.config import to_mapping
@@ -38,6 +49,8 @@ __all__ = [
     "assemble_sample",
     "frame_labels",
     "label_summary",
+    "render_sample",
+    "sample_identity",
 ]
 
 #: The per-sample render function used unless told otherwise: ``module:attribute``
@@ -66,15 +79,31 @@ def label_summary(labels) -> dict:
     return out
 
 
-def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, grid: dict,
+def sample_identity(task: SampleTask, recipe: Recipe) -> dict:
+    """The identity of a dataset sample in its ``meta.json``: ids, recipe, seeds, plan.
+
+    Keys ``sample``, ``split``, ``terrain``, ``descent``, ``frame``, ``recipe``,
+    ``recipe_hash``, ``seeds``, ``tier`` (planned; the rendered frame's wins) and
+    ``altitude_m`` (planned, m).
+    """
+    return {"sample": task.sample_id, "split": task.split, "terrain": task.terrain_id,
+            "descent": task.descent, "frame": task.frame, "recipe": recipe.name,
+            "recipe_hash": recipe.hash, "seeds": task.seeds(), "tier": task.tier,
+            "altitude_m": task.altitude_m}
+
+
+def assemble_sample(identity: dict, *, observation, labels, grid: dict,
                     extra_meta: dict, truth_meta: dict | None = None,
-                    catalogue: dict | None = None, labels_terrain=None) -> SampleData:
+                    catalogue: dict | None = None, labels_terrain=None,
+                    files: dict[str, bytes] | None = None) -> SampleData:
     """One sample in the on-disk schema.
 
     Parameters
     ----------
-    task : SampleTask
-    recipe : Recipe
+    identity : dict
+        What names the sample (:func:`sample_identity` for a dataset's task):
+        ``sample``, ``split``, ``terrain``, ``tier`` (used when the observation's
+        meta has none) and any further JSON-able keys, copied into ``meta.json``.
     observation : object
         ``camera``, ``camera_counts``, ``lidar_range``, ``lidar_intensity``,
         ``radar_range`` arrays, ``meta`` (onboard dict) and ``truth`` (nested
@@ -93,6 +122,8 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
         Further true values stored under ``meta["truth"]`` (e.g. the true frame state).
     catalogue : dict or bytes, optional
         The terrain's hazard catalogue (or its JSON), written once per terrain.
+    files : dict, optional
+        Further files of the folder (name to bytes: previews), in ``SHA256SUMS``.
     """
     layers = observation_layers(observation)
     t_layers, t_sources, t_meta = truth_layers(getattr(observation, "truth", {}) or {})
@@ -102,18 +133,10 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
         layers.update(label_layers(labels_terrain, "labels_terrain"))
     onboard = dict(observation.meta)
     meta = {
-        "sample": task.sample_id,
-        "split": task.split,
-        "terrain": task.terrain_id,
-        "descent": task.descent,
-        "frame": task.frame,
-        "recipe": recipe.name,
-        "recipe_hash": recipe.hash,
-        "seeds": task.seeds(),
-        "tier": int(onboard.get("tier", task.tier)),
+        **identity,
+        "tier": int(onboard.get("tier", identity["tier"])),
         "active": list(onboard.get("active", [])),
         "time_s": onboard.get("time"),
-        "altitude_m": task.altitude_m,
         "onboard": onboard,
         "truth": {**t_meta, **(truth_meta or {})},
         "grid": grid,
@@ -127,7 +150,67 @@ def assemble_sample(task: SampleTask, recipe: Recipe, *, observation, labels, gr
     elif catalogue is not None:
         terrain_files["catalogue.json"] = dumps_json(catalogue, indent=None).encode("utf-8")
     return SampleData(layers=layers, meta=meta, terrain_files=terrain_files,
-                      summary=meta["summary"])
+                      summary=meta["summary"], files=dict(files or {}))
+
+
+def render_sample(identity: dict, terrain, frame, *, rig, sun, lander, cells: int, seed,
+                  descent=None, noise: bool = True,
+                  vertex_budget: int = DEFAULT_VERTEX_BUDGET, catalogue: dict | None = None,
+                  extra_meta: dict | None = None, previews=None):
+    """Render one frame and assemble it as a sample: the one path from a frame to its files.
+
+    Parameters
+    ----------
+    identity : dict
+        See :func:`assemble_sample`.
+    terrain : object with ``height(x, y)`` (``spec``, ``catalogue`` when it has them)
+    frame : Frame
+        Of a :class:`~landsafe.render.Descent` or :meth:`Frame.from_pose`.
+    rig : SensorRig
+    sun : Sun
+    lander : LanderSpec
+        The lander the labels are made for.
+    cells : int
+        Safety-grid cells per side (:func:`~landsafe.render.frame_grid`).
+    seed : int or SeedSequence
+        Root of the sensor noise streams.
+    descent : Descent, optional
+        Recorded as ``descent_spec`` (its :meth:`~landsafe.render.Descent.to_dict`).
+    noise : bool
+        False = noise-free sensors.
+    vertex_budget : int
+        Meshing budget of the frame.
+    catalogue : dict, optional
+        The terrain's hazard catalogue, for the per-terrain files.
+    extra_meta : dict, optional
+        Further metadata (e.g. the planetary body).
+    previews : callable, optional
+        ``previews(observation) -> {name: bytes}``: further files of the folder.
+
+    Returns
+    -------
+    (Observation, SampleData)
+    """
+    obs = render_frame(terrain, frame, rig, sun, seed=seed, noise=noise,
+                       vertex_budget=vertex_budget)
+    grid = frame_grid(obs.meta, cells=cells)
+    labels, labels_terrain = frame_labels(terrain, grid, lander, obs.meta,
+                                          frame.pose, frame.altitude)
+    extra = {
+        "rig": rig.to_dict(),
+        "lander": _plain_dict(lander),
+        "sun": sun.to_dict(),
+        "terrain_spec": terrain.spec.to_dict() if hasattr(terrain, "spec") else {},
+        **({"descent_spec": descent.to_dict()} if descent is not None else {}),
+        "labels_params": getattr(labels, "params", {}),
+        "labels_terrain_params": getattr(labels_terrain, "params", {}),
+        **(extra_meta or {}),
+    }
+    data = assemble_sample(identity, observation=obs, labels=labels,
+                           labels_terrain=labels_terrain, grid=grid.to_dict(),
+                           extra_meta=extra, catalogue=catalogue,
+                           files=previews(obs) if previews is not None else None)
+    return obs, data
 
 
 class MitsubaRenderer:
@@ -177,28 +260,18 @@ class MitsubaRenderer:
         descent = self.descent(task, terrain)
         frame = descent.frames[task.frame]
         sun = Sun(*draw_sun(self.recipe, task))
-        obs = render_frame(terrain, frame, self.rig, sun, seed=task.stream("frame").sequence)
-        grid = frame_grid(obs.meta, cells=self.recipe.grid.cells)
-        labels, labels_terrain = frame_labels(terrain, grid, self.lander, obs.meta,
-                                              frame.pose, frame.altitude)
         # The catalogue (10^5 rocks: megabytes of JSON) goes with the first sample of a
         # terrain this renderer makes; the writer keeps one copy per terrain.
         catalogue = None
         if hasattr(terrain, "catalogue") and task.terrain not in self._catalogue_done:
             catalogue = terrain.catalogue.to_dict()
             self._catalogue_done.add(task.terrain)
-        extra = {
-            "rig": self.rig.to_dict(),
-            "lander": _plain_dict(self.lander),
-            "sun": sun.to_dict(),
-            "terrain_spec": terrain.spec.to_dict() if hasattr(terrain, "spec") else {},
-            "descent_spec": descent.to_dict(),
-        }
-        extra["labels_params"] = getattr(labels, "params", {})
-        extra["labels_terrain_params"] = getattr(labels_terrain, "params", {})
-        return assemble_sample(task, self.recipe, observation=obs, labels=labels,
-                               labels_terrain=labels_terrain, grid=grid.to_dict(),
-                               extra_meta=extra, catalogue=catalogue)
+        _, data = render_sample(sample_identity(task, self.recipe), terrain, frame,
+                                rig=self.rig, sun=sun, lander=self.lander,
+                                cells=self.recipe.grid.cells,
+                                seed=task.stream("frame").sequence, descent=descent,
+                                catalogue=catalogue, extra_meta=recipe_meta(self.recipe))
+        return data
 
 
 def frame_labels(terrain, grid, lander, meta: dict, true_pose, true_altitude_m: float):

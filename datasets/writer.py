@@ -8,7 +8,8 @@ under ``<root>/.partial/`` and renamed into place only when complete, so a
 sample folder either exists whole or not at all.
 
 The dataset's index, ``manifest.jsonl``, holds one :func:`manifest_line` per
-committed sample.
+committed sample. :func:`write_sample` writes one sample folder on its own (what
+``landsafe render frame`` writes: the same files, previews beside them).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ __all__ = [
     "encode_sample",
     "commit_sample",
     "commit_terrain_files",
+    "write_sample",
     "dumps_json",
     "sha256_bytes",
     "sha256_file",
@@ -74,12 +76,16 @@ class SampleData:
         File name to bytes, written once per terrain under ``terrains/<id>/``.
     summary : dict
         Small numbers copied into the manifest line (e.g. ``safe_fraction``).
+    files : dict
+        Further files of the sample folder, name to bytes (PNG previews of a
+        single rendered frame; none in a dataset), listed in ``SHA256SUMS``.
     """
 
     layers: dict[str, dict[str, np.ndarray]]
     meta: dict
     terrain_files: dict[str, bytes] = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
+    files: dict[str, bytes] = field(default_factory=dict)
 
 
 def dumps_json(obj, *, indent: int | None = 1) -> str:
@@ -127,6 +133,10 @@ def encode_sample(data: SampleData) -> dict[str, bytes]:
             write_exr(p, channels)
             files[p.name] = p.read_bytes()
     files["meta.json"] = dumps_json(data.meta).encode("utf-8")
+    clash = sorted(set(data.files) & (set(files) | {SUMS}))
+    if clash:
+        raise ValueError(f"SampleData.files: {clash[0]!r} is a file the sample writes itself")
+    files.update(data.files)
     files[SUMS] = _sums_text(files).encode("utf-8")
     return files
 
@@ -156,12 +166,13 @@ def _write_fsync(path: Path, data: bytes) -> None:
         os.fsync(fh.fileno())
 
 
-def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes]) -> str:
+def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes], *,
+                  partial: str | Path | None = None) -> str:
     """Write ``files`` as the folder ``root/relpath``, atomically; return the manifest digest.
 
-    The folder is assembled under ``root/.partial`` and renamed into place. An
-    existing folder at ``relpath`` (a corrupt sample being redone) is moved
-    aside first and deleted after the rename.
+    The folder is assembled under ``partial`` (default ``root/.partial``, on the
+    same file system) and renamed into place. An existing folder at ``relpath``
+    (a corrupt sample being redone) is moved aside first and deleted after the rename.
 
     Returns
     -------
@@ -171,7 +182,7 @@ def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes]) -> st
     """
     root = Path(root)
     final = root / relpath
-    partial = root / PARTIAL
+    partial = root / PARTIAL if partial is None else Path(partial)
     partial.mkdir(parents=True, exist_ok=True)
     final.parent.mkdir(parents=True, exist_ok=True)
     tag = f"{relpath.replace('/', '_')}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
@@ -191,6 +202,32 @@ def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes]) -> st
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return sha256_bytes(files[SUMS])
+
+
+def write_sample(folder: str | Path, data: SampleData) -> list[Path]:
+    """Write one sample as the folder ``folder`` (atomically), outside any dataset.
+
+    The files are :func:`encode_sample`'s (a dataset sample's, plus ``data.files``),
+    assembled in a hidden sibling folder and renamed into place; an existing
+    ``folder`` is replaced. ``data.terrain_files`` are not written (a dataset keeps
+    them once per terrain).
+
+    Returns
+    -------
+    list of Path
+        The files written, sorted by name.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise BuildError(f"{folder}: exists and is not a folder")
+    files = encode_sample(data)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    partial = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))
+    try:
+        commit_sample(folder.parent, folder.name, files, partial=partial)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    return [folder / name for name in sorted(files)]
 
 
 def commit_terrain_files(root: str | Path, terrain_id: str, files: dict[str, bytes]) -> None:

@@ -1,30 +1,26 @@
-"""Writing a rendered frame: EXR layers (float32, lossless) and PNG previews.
+"""Files of a rendered frame: EXR layers (float32, lossless) and 8-bit PNG previews.
 
-``write_frame(obs, out_dir)`` writes::
+``preview_pngs(obs)`` gives the previews of an observation as PNG bytes::
 
-    camera.exr    channel Y: linear calibrated radiance (W m^-2 sr^-1)
-    lidar.exr     channels range (m), intensity
-    radar.exr     channel range (m)
-    truth.exr     per-sensor true hit XYZ (<sensor>.X/.Y/.Z), true ranges
-    meta.json     onboard-safe meta plus "truth" (pose, seeds, mesh)
-    camera.png, lidar.png, radar.png, preview.png (8-bit previews)
+    camera.png, lidar.png, radar.png   one per active sensor (percentile stretch)
+    preview.png                        the three side by side, with the frame's numbers
 
-Inactive sensors are skipped. All files are written atomically
-(temporary name, then rename).
+A rendered frame is stored as a dataset sample (sensor, truth and label EXRs
+plus ``meta.json``): ``landsafe render frame`` writes it with
+:func:`landsafe.datasets.writer.write_sample`, the previews beside the layers.
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
+import io
 
 import numpy as np
 
 from landsafe.terrain import exr
 from landsafe.terrain.exr import read_exr
-from landsafe.terrain.fileio import atomic_path, atomic_write_text
+from landsafe.terrain.fileio import atomic_path, atomic_write_bytes
 
-__all__ = ["write_exr", "read_exr", "write_frame", "preview_png"]
+__all__ = ["write_exr", "read_exr", "preview_png", "preview_png_bytes", "preview_pngs"]
 
 
 def write_exr(path, channels: dict[str, np.ndarray]) -> None:
@@ -49,8 +45,8 @@ def _stretch(a, lo=1.0, hi=99.5, gamma=1.0):
     return out
 
 
-def preview_png(path, image, *, cmap=None, gamma=1.0, upscale=1) -> None:
-    """8-bit PNG of a float array (percentile stretch; NaN black)."""
+def preview_png_bytes(image, *, cmap=None, gamma=1.0, upscale=1) -> bytes:
+    """8-bit PNG (bytes) of a float array ``(rows, cols)``: percentile stretch, NaN black."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -59,60 +55,31 @@ def preview_png(path, image, *, cmap=None, gamma=1.0, upscale=1) -> None:
     v = _stretch(image, gamma=gamma)
     if upscale > 1:
         v = np.kron(v, np.ones((upscale, upscale)))
-    with atomic_path(path, suffix=".png") as tmp:
-        plt.imsave(tmp, v, cmap=cmap or "gray", vmin=0.0, vmax=1.0)
+    buf = io.BytesIO()
+    plt.imsave(buf, v, cmap=cmap or "gray", vmin=0.0, vmax=1.0, format="png")
+    return buf.getvalue()
 
 
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.integer | np.floating | np.bool_):
-        return o.item()
-    raise TypeError(f"not JSON-able: {type(o)}")
+def preview_png(path, image, *, cmap=None, gamma=1.0, upscale=1) -> None:
+    """Write :func:`preview_png_bytes` of ``image`` to ``path``, atomically."""
+    atomic_write_bytes(path, preview_png_bytes(image, cmap=cmap, gamma=gamma, upscale=upscale))
 
 
-def write_frame(obs, out_dir) -> list[Path]:
-    """Write ``obs`` into ``out_dir``; returns the paths written."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+def preview_pngs(obs) -> dict[str, bytes]:
+    """PNG previews of an observation by file name (active sensors, then ``preview.png``)."""
     active = obs.meta["active"]
+    out = {}
     if "camera" in active:
-        write_exr(out / "camera.exr", {"Y": obs.camera})
-        preview_png(out / "camera.png", obs.camera, gamma=1 / 2.2)
-        written += [out / "camera.exr", out / "camera.png"]
+        out["camera.png"] = preview_png_bytes(obs.camera, gamma=1 / 2.2)
     if "lidar" in active:
-        write_exr(out / "lidar.exr", {"range": obs.lidar_range,
-                                      "intensity": obs.lidar_intensity})
-        preview_png(out / "lidar.png", obs.lidar_range, cmap="viridis_r", upscale=4)
-        written += [out / "lidar.exr", out / "lidar.png"]
+        out["lidar.png"] = preview_png_bytes(obs.lidar_range, cmap="viridis_r", upscale=4)
     if "radar" in active:
-        write_exr(out / "radar.exr", {"range": obs.radar_range})
-        preview_png(out / "radar.png", obs.radar_range, cmap="viridis_r", upscale=32)
-        written += [out / "radar.exr", out / "radar.png"]
-    truth_ch = {}
-    for s in ("camera", "lidar", "radar"):
-        pts = obs.truth.get(f"{s}_points")
-        if pts is not None and pts.shape[:2] == (
-                obs.camera.shape if s == "camera" else
-                obs.lidar_range.shape if s == "lidar" else obs.radar_range.shape):
-            for k, ax in enumerate("XYZ"):
-                truth_ch.setdefault(s, {})[f"{s}.{ax}"] = pts[..., k]
-    for s, ch in truth_ch.items():
-        write_exr(out / f"truth_{s}.exr", ch)
-        written.append(out / f"truth_{s}.exr")
-    meta = dict(obs.meta)
-    meta["truth"] = {k: v for k, v in obs.truth.items()
-                     if not isinstance(v, np.ndarray) and k != "hazards"}
-    meta["truth"]["pose"] = np.asarray(obs.truth["pose"]).tolist()
-    atomic_write_text(out / "meta.json", json.dumps(meta, indent=2, default=_json_default))
-    written.append(out / "meta.json")
-    _combined_preview(obs, out / "preview.png")
-    written.append(out / "preview.png")
-    return written
+        out["radar.png"] = preview_png_bytes(obs.radar_range, cmap="viridis_r", upscale=32)
+    out["preview.png"] = _combined_preview(obs)
+    return out
 
 
-def _combined_preview(obs, path) -> None:
+def _combined_preview(obs) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,6 +101,7 @@ def _combined_preview(obs, path) -> None:
     fig.suptitle(f"frame {m['index']}  altitude {m['altitude']:.0f} m  tier {m['tier']}  "
                  f"sun el {m['sun']['elevation_deg']:.0f} az {m['sun']['azimuth_deg']:.0f}")
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=100)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=100, format="png")
     plt.close(fig)
+    return buf.getvalue()

@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from landsafe.datasets.renderer import assemble_sample
+from landsafe.datasets.renderer import assemble_sample, sample_identity
 from landsafe.datasets.sampling import draw_sun, draw_terrain_spec
 from landsafe.terrain.tables import tier_of_altitude
 
@@ -104,7 +104,7 @@ class FakeRenderer:
                   "roughness": np.zeros((cells, cells), bool)}
         grid = {"x0": -64.0, "y0": -64.0, "cell": 16.0, "nx": cells, "ny": cells}
         return assemble_sample(
-            task, self.recipe, observation=obs, labels=labels, grid=grid,
+            sample_identity(task, self.recipe), observation=obs, labels=labels, grid=grid,
             extra_meta={"terrain_spec": draw_terrain_spec(self.recipe, task)},
             catalogue={"craters": [], "rocks": [[1.0, 2.0, 0.5, 0.3]],
                        "terrain_seed": seeds["terrain"]["seed"]})

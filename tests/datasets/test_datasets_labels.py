@@ -8,7 +8,7 @@ import numpy as np
 from landsafe.datasets.plan import plan_samples
 from landsafe.datasets.reader import open_sample
 from landsafe.datasets.recipe import recipe_from_mapping
-from landsafe.datasets.renderer import assemble_sample, frame_labels
+from landsafe.datasets.renderer import assemble_sample, frame_labels, sample_identity
 from landsafe.datasets.writer import commit_sample, encode_sample
 from landsafe.terrain import AnalyticTerrain, LanderSpec, Rock, SafetyGrid, ground_truth
 from landsafe.terrain.frames import nadir_pose
@@ -57,7 +57,7 @@ def _sample_data():
                                   "descent": {"altitudes_m": [H]}, "grid": {"cells": 16}})
     task = plan_samples(recipe)[0]
     obs = SimpleNamespace(camera=np.zeros((4, 4), np.float32), meta=meta, truth={})
-    data = assemble_sample(task, recipe, observation=obs, labels=labels,
+    data = assemble_sample(sample_identity(task, recipe), observation=obs, labels=labels,
                            labels_terrain=fixed, grid=grid.to_dict(), extra_meta={})
     return task, data, labels, fixed
 

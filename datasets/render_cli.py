@@ -1,0 +1,145 @@
+"""``landsafe render ...``: render one descent frame of a procedural terrain as a sample.
+
+    landsafe render frame --seed 1 --altitude 3000 --out build/frame-3km
+    landsafe render frame --seed 1 --altitude 500 --sun-elevation 20 --out build/f500
+    landsafe render frame --body moon --altitude 400 --sun-elevation 8 --out build/moon-400
+    landsafe assess build/f500 --model build/models/small.json
+
+The folder is a dataset sample (:func:`landsafe.datasets.renderer.render_sample`,
+written by :func:`landsafe.datasets.writer.write_sample`): the sensor EXRs,
+truth and label EXRs (``labels.exr``, ``labels_terrain.exr``), ``meta.json``
+with the layer schema, ``SHA256SUMS``, plus PNG previews (one per active
+sensor and ``preview.png``). ``landsafe assess`` and
+``landsafe.datasets.reader.open_sample`` read it. The command lives on the
+datasets floor because a sample is a datasets-floor thing; the renderer it
+drives is :mod:`landsafe.render`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from landsafe.render.footprint import DEFAULT_VERTEX_BUDGET
+from landsafe.terrain.argtypes import non_negative_int, positive_int
+from landsafe.terrain.bodies import BODIES, DEFAULT_BODY
+
+__all__ = ["register"]
+
+
+def _altitude(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.5 <= v <= 1e5:
+        raise argparse.ArgumentTypeError(f"{text}: expected an altitude in [0.5, 100000] m")
+    return v
+
+
+def _terrain(args):
+    """The terrain ``render frame`` renders: ``--spec`` (or the defaults) at ``--seed``,
+    the ``--body``'s rock abundance under the spec's own keys."""
+    from landsafe.terrain import Terrain, TerrainSpec
+    from landsafe.terrain.bodies import body, merge_defaults
+    from landsafe.terrain.config import load_toml
+
+    spec = load_toml(args.spec) if args.spec else {}
+    spec = TerrainSpec.from_mapping(merge_defaults(body(args.body).terrain_defaults(), spec))
+    return Terrain(spec, seed=args.seed)
+
+
+def _rig(args):
+    """``--rig`` (or Table 1) with the ``--body``'s photometry under its keys and
+    ``--camera-size``."""
+    from landsafe.render.sensors import SensorRig
+    from landsafe.terrain.bodies import body, merge_defaults
+    from landsafe.terrain.config import load_toml
+
+    mapping = load_toml(args.rig) if args.rig else {}
+    rig = SensorRig.from_mapping(merge_defaults(body(args.body).rig_defaults(), mapping))
+    if args.camera_size:
+        rig = rig.replace(camera={"shape": (args.camera_size, args.camera_size)})
+    return rig
+
+
+def _cmd_frame(args) -> int:
+    import numpy as np
+    from rich.console import Console
+
+    from landsafe.datasets.recipe import GridRecipe
+    from landsafe.datasets.renderer import render_sample
+    from landsafe.datasets.writer import write_sample
+    from landsafe.render.descent import Descent
+    from landsafe.render.geometry import Sun
+    from landsafe.render.io import preview_pngs
+    from landsafe.terrain.bodies import body
+    from landsafe.terrain.config import ConfigError
+    from landsafe.terrain.lander import LanderSpec
+
+    console = Console(stderr=True)
+    cells = GridRecipe(cells=args.cells).cells  # the recipes' bounds on a grid
+    elevation = args.sun_elevation
+    if elevation is None:  # the middle of the body's landing range (Mars 30, Moon 10 deg)
+        elevation = sum(body(args.body).sun_elevation_deg) / 2.0
+    try:
+        sun = Sun(elevation, args.sun_azimuth)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    rig = _rig(args)
+    out = Path(args.out)
+    with console.status("building terrain"):
+        terrain = _terrain(args)
+        gz = float(np.asarray(terrain.height(np.array([0.0]), np.array([0.0])))[0])
+    descent = Descent(frame_altitudes=[args.altitude], seed=args.seed, ground_z=gz, rig=rig,
+                      start_altitude=max(10000.0, args.altitude), body=args.body)
+    frame = descent.frames[0]
+    identity = {"sample": out.name, "split": None, "terrain": f"seed-{args.seed}",
+                "descent": 0, "frame": 0, "recipe": None, "recipe_hash": None,
+                "seeds": {"terrain": args.seed, "trajectory": args.seed,
+                          "noise": args.noise_seed},
+                "tier": frame.tier, "altitude_m": args.altitude}
+    with console.status(f"rendering {', '.join(frame.active)} at {args.altitude:g} m"):
+        _, data = render_sample(identity, terrain, frame, rig=rig, sun=sun, lander=LanderSpec(),
+                                cells=cells, seed=args.noise_seed, descent=descent,
+                                noise=not args.no_noise, vertex_budget=args.vertex_budget,
+                                extra_meta={"body": args.body,
+                                            "command": "landsafe render frame"},
+                                previews=preview_pngs)
+    for p in write_sample(out, data):
+        print(p)
+    return 0
+
+
+def register(sub) -> None:
+    """Add ``render`` (with ``frame``) to the ``landsafe`` parser."""
+    from landsafe.datasets.recipe import GridRecipe
+
+    p = sub.add_parser("render", help="render descent sensor frames",
+                       description=__doc__.splitlines()[0])
+    rsub = p.add_subparsers(dest="render_command", metavar="SUBCOMMAND")
+    rsub.required = True
+    f = rsub.add_parser("frame", help="render one frame as a sample folder (EXR, labels, "
+                        "meta.json, PNG previews); landsafe assess reads it")
+    f.add_argument("--seed", type=non_negative_int, default=0, help="terrain and descent seed")
+    f.add_argument("--altitude", type=_altitude, required=True, help="altitude above ground, m")
+    f.add_argument("--out", required=True, help="output folder (the sample folder)")
+    f.add_argument("--spec", default=None, help="terrain spec TOML (default: built-in)")
+    f.add_argument("--rig", default=None, help="sensor rig TOML (default: paper Table 1)")
+    f.add_argument("--body", choices=tuple(BODIES), default=DEFAULT_BODY,
+                   help=f"planetary body preset: photometry, rock abundance, descent "
+                   f"(default {DEFAULT_BODY}); --spec and --rig keys override it")
+    f.add_argument("--sun-elevation", type=float, default=None,
+                   help="degrees (default: the middle of the body's landing range, "
+                   "Mars 30, Moon 10)")
+    f.add_argument("--sun-azimuth", type=float, default=135.0,
+                   help="degrees clockwise from north (default 135)")
+    f.add_argument("--noise-seed", type=non_negative_int, default=0, help="sensor noise seed")
+    f.add_argument("--no-noise", action="store_true", help="noise-free sensors")
+    f.add_argument("--camera-size", type=non_negative_int, default=0,
+                   help="camera rows = cols (default 1024)")
+    f.add_argument("--cells", type=positive_int, default=GridRecipe().cells,
+                   help=f"safety-grid cells per side (default {GridRecipe().cells})")
+    f.add_argument("--vertex-budget", type=positive_int, default=DEFAULT_VERTEX_BUDGET,
+                   help=f"mesh vertex budget (default {DEFAULT_VERTEX_BUDGET})")
+    f.set_defaults(func=_cmd_frame)
