@@ -104,9 +104,10 @@ def test_cli_render_frame_writes_exr_and_png(tmp_path):
         assert (out / name).stat().st_size > 0, name
     meta = json.loads((out / "meta.json").read_text())
     assert meta["tier"] == 3 and "truth" in meta and "pose" in meta["truth"]
-    cam = read_exr(out / "camera.exr")["Y"]
+    # a dataset sample's layout: channels named <layer>.<channel>
+    cam = read_exr(out / "camera.exr")["camera.Y"]
     assert cam.shape == (64, 64) and np.isfinite(cam).all() and cam.max() > 0
-    assert read_exr(out / "lidar.exr")["range"].shape == (100, 100)
+    assert read_exr(out / "lidar.exr")["lidar.range"].shape == (100, 100)
     assert main(["render", "frame", "--altitude", "500", "--out", str(out),
                  "--sun-elevation", "-5"]) == 2
 
