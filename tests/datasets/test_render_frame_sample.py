@@ -130,3 +130,25 @@ def test_recipe_body_reaches_the_sample_meta():
 
     assert recipe_meta(recipe_from_mapping(BASE)) == {}
     assert recipe_meta(recipe_from_mapping({**BASE, "body": "moon"})) == {"body": "moon"}
+
+
+def test_a_moon_dataset_records_its_body(tmp_path):
+    recipe = tmp_path / "moon.toml"
+    recipe.write_text('name = "moon-1"\nseed = 3\nbody = "moon"\n'
+                      "[splits]\ntrain = 1\nval = 0\ntest = 0\n"
+                      "[descent]\naltitudes_m = [400.0]\n"
+                      "[rig.camera]\nshape = [64, 64]\n[rig.lidar]\nshape = [16, 16]\n"
+                      "[grid]\ncells = 8\n")
+    out = tmp_path / "ds"
+    assert main(["dataset", "build", str(recipe), "--out", str(out), "--workers", "1"]) == 0
+    assert main(["dataset", "check", str(out)]) == 0
+    from landsafe.datasets import open as open_dataset
+
+    ds = open_dataset(out)
+    m = ds[0].meta
+    assert m["body"] == "moon" and m["rig"]["camera"]["limb_darkening"] == 0.9
+    assert m["descent_spec"]["phases"]["gravity_m_s2"] == 1.625
+    assert 5.0 <= m["sun"]["elevation_deg"] <= 15.0
+    assert ds.recipe.body == "moon"
+    card = (out / "README.md").read_text()
+    assert "planetary body `moon`" in card and "Moon-like" in card
