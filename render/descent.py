@@ -7,10 +7,17 @@ is the only pose onboard code may see (:func:`frame_meta`).
 
 Altitude schedule (altitude above the ground at the target, ``ground_z``):
 
-1. parachute: constant vertical speed ``parachute_speed`` from
-   ``start_altitude`` down to ``powered_altitude``;
+1. parachute (``body = "mars"``) or, on a body without an atmosphere
+   (``"moon"``), a thrust-held constant-rate phase: constant vertical speed
+   ``parachute_speed`` from ``start_altitude`` down to ``powered_altitude``;
 2. powered descent: constant deceleration from ``parachute_speed`` to
-   ``touchdown_speed`` reached at altitude 0.
+   ``touchdown_speed`` reached at altitude 0. The engines' vertical thrust
+   acceleration is the deceleration plus the body's gravity ``gravity_m_s2``
+   (:attr:`DescentSpec.thrust_acceleration`).
+
+The body (:mod:`landsafe.terrain.bodies`) gives the defaults of
+``gravity_m_s2`` and ``drift_speed`` (Mars 6 m/s of wind drift under the
+parachute, the Moon none).
 
 Lateral motion (horizontal position minus the target):
 
@@ -62,6 +69,8 @@ import numpy as np
 
 from landsafe.render.geometry import Sun
 from landsafe.render.sensors import SensorRig
+from landsafe.terrain.bodies import BODIES, DEFAULT_BODY
+from landsafe.terrain.bodies import body as body_preset
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
@@ -71,10 +80,10 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
-from landsafe.terrain.frames import NADIR, rotation_matrix
+from landsafe.terrain.frames import NADIR, nadir_pose, rotation_matrix
 from landsafe.terrain.tables import SENSORS
 
-__all__ = ["DescentSpec", "Descent", "Frame", "frame_meta", "look_at",
+__all__ = ["DescentSpec", "Descent", "Frame", "as_pose", "frame_meta", "look_at",
            "random_sun"]
 
 
@@ -94,7 +103,8 @@ class DescentSpec:
     powered_altitude: float = field(default=1500.0, metadata=bounds(1.0, 1e6))
     touchdown_speed: float = field(default=0.75, metadata=bounds(0.0, 1e4, doc="m/s"))
     end_altitude: float = field(default=3.0, metadata=bounds(0.0, 1e6, doc="last frame"))
-    drift_speed: float = field(default=6.0, metadata=bounds(0.0, 1e3, doc="wind drift m/s"))
+    drift_speed: float | None = field(default=None, metadata=bounds(
+        0.0, 1e3, doc="wind drift m/s; default the body's (Mars 6, Moon 0)"))
     divert_m: float = field(default=100.0, metadata=bounds(0.0, 1e5))
     jitter_deg: float = field(default=3.0, metadata=bounds(0.0, 45.0, doc="max off-nadir"))
     jitter_period_min_s: float = field(default=4.0, metadata=bounds(0.01, 1e4))
@@ -118,9 +128,17 @@ class DescentSpec:
         "nadir", "target", doc="boresight; default nadir if approach_deg = 0 else target"))
     divert_max_m: float = field(default=300.0, metadata=bounds(
         0.0, 1e5, doc="max lateral divert at powered-descent ignition"))
+    body: str = field(default=DEFAULT_BODY, metadata=choices(*BODIES, doc="planetary body"))
+    gravity_m_s2: float | None = field(default=None, metadata=bounds(
+        0.0, 100.0, doc="surface gravity; default the body's"))
 
     def __post_init__(self):
         object.__setattr__(self, "frame_altitudes", tuple(float(a) for a in self.frame_altitudes))
+        preset = body_preset(self.body, what="descent.body")
+        if self.drift_speed is None:
+            object.__setattr__(self, "drift_speed", preset.drift_speed_m_s)
+        if self.gravity_m_s2 is None:
+            object.__setattr__(self, "gravity_m_s2", preset.gravity_m_s2)
         validate(self, _path="descent")
         if self.pointing == "nadir" and self.approach_deg > 0.0:
             raise ConfigError(
@@ -160,6 +178,33 @@ class DescentSpec:
     def deceleration(self) -> float:
         """Powered-phase deceleration, m/s^2 (parachute speed to touchdown speed)."""
         return (self.parachute_speed**2 - self.touchdown_speed**2) / (2.0 * self.powered_altitude)
+
+    @property
+    def thrust_acceleration(self) -> float:
+        """Powered-phase vertical thrust acceleration, m/s^2: deceleration plus gravity."""
+        return self.deceleration + self.gravity_m_s2
+
+    @property
+    def first_phase(self) -> str:
+        """``"parachute"`` on a body with an atmosphere, else ``"constant_rate"``."""
+        return "parachute" if body_preset(self.body).parachute else "constant_rate"
+
+    def phases(self) -> dict:
+        """The altitude law's phases and the thrust each needs (JSON-able, m, s, m/s^2).
+
+        The constant-rate phase holds its speed by thrust equal to gravity; under a
+        parachute the drag does (thrust 0).
+        """
+        first_thrust = 0.0 if self.first_phase == "parachute" else self.gravity_m_s2
+        return {
+            "gravity_m_s2": self.gravity_m_s2,
+            self.first_phase: {"speed_m_s": self.parachute_speed,
+                               "until_altitude_m": self.powered_altitude,
+                               "thrust_acceleration_m_s2": first_thrust},
+            "powered": {"deceleration_m_s2": self.deceleration,
+                        "thrust_acceleration_m_s2": self.thrust_acceleration,
+                        "touchdown_speed_m_s": self.touchdown_speed},
+        }
 
     @property
     def touchdown_time(self) -> float:
@@ -229,7 +274,31 @@ class DescentSpec:
         for k, v in _RECORDED_IF_SET.items():
             if d[k] == v:
                 del d[k]
+        # the body and its gravity only where they are not the Mars defaults (the records
+        # of Mars descents, and so the datasets' bytes, stay as they were)
+        if d["gravity_m_s2"] == body_preset(self.body).gravity_m_s2:
+            del d["gravity_m_s2"]
+        if d["body"] == DEFAULT_BODY:
+            del d["body"]
         return d
+
+    def replace(self, **changes) -> DescentSpec:
+        """A copy with ``changes`` applied (validated). A new ``body`` re-derives the
+        fields that held the old body's defaults (``drift_speed``, ``gravity_m_s2``)."""
+        base = to_mapping(self)
+        if changes.get("body", self.body) != self.body:
+            old = body_preset(self.body)
+            for key, default in (("drift_speed", old.drift_speed_m_s),
+                                 ("gravity_m_s2", old.gravity_m_s2)):
+                if base[key] == default:
+                    base[key] = None
+        return from_mapping(DescentSpec, {**base, **changes})
+
+    @property
+    def records_body(self) -> bool:
+        """Whether :meth:`to_dict` records a body or gravity (not the Mars defaults)."""
+        d = self.to_dict()
+        return "body" in d or "gravity_m_s2" in d
 
     @classmethod
     def from_mapping(cls, data) -> DescentSpec:
@@ -296,6 +365,60 @@ class Frame:
     velocity: np.ndarray
     ground_z: float = 0.0
 
+    @classmethod
+    def from_pose(cls, pose, *, terrain=None, ground_z: float | None = None,
+                  rig: SensorRig | None = None, nav_pose=None, velocity=(0.0, 0.0, 0.0),
+                  angular_rate=(0.0, 0.0, 0.0), nav_angular_rate=None,
+                  nav_altitude: float | None = None, index: int = 0,
+                  time: float = 0.0) -> Frame:
+        """The frame of one sensor pose, its altitude, tier and sensors derived.
+
+        Parameters
+        ----------
+        pose : ndarray (4, 4), ``(position, look_at_point)`` or position (3,)
+            World-from-sensor pose (see :func:`as_pose`), terrain frame, m.
+        terrain : object with ``height(x, y)``, optional
+            Gives ``ground_z``: the ground straight below the sensor's position.
+        ground_z : float, optional
+            The altitude datum, m (instead of ``terrain``). As in a :class:`Descent`,
+            ``altitude = z - ground_z``.
+        rig : SensorRig, default ``SensorRig()``
+            Its tiers give ``tier`` and ``active`` (Table 2), as a descent's frames.
+        nav_pose : pose, optional
+            Navigation estimate (same forms as ``pose``); default the true pose.
+        velocity : (3,) m/s, terrain frame
+        angular_rate : (3,) rad/s, body frame
+        nav_angular_rate : (3,), optional
+            IMU estimate; default ``angular_rate``.
+        nav_altitude : float, optional
+            Altimeter estimate, m; default the true altitude.
+        index, time : int, float (s)
+        """
+        pose = as_pose(pose)
+        if ground_z is None:
+            if terrain is None:
+                raise ConfigError("Frame.from_pose: give terrain (the ground below the pose) "
+                                  "or ground_z (the altitude datum, m)")
+            x, y = pose[0, 3], pose[1, 3]
+            ground_z = float(np.asarray(terrain.height(np.array([x]), np.array([y])))[0])
+        ground_z = float(ground_z)
+        altitude = float(pose[2, 3] - ground_z)
+        if not altitude > 0.0:
+            raise ConfigError(f"Frame.from_pose: the pose is {altitude:.6g} m above the ground "
+                              f"below it (z = {pose[2, 3]:.6g} m, ground {ground_z:.6g} m); "
+                              "expected above it")
+        rig = rig if rig is not None else SensorRig()
+        rate = np.asarray(angular_rate, dtype=float).reshape(3)
+        return cls(
+            index=int(index), time=float(time), altitude=altitude, tier=rig.tier(altitude),
+            pose=pose, nav_pose=pose.copy() if nav_pose is None else as_pose(nav_pose),
+            active=rig.active(altitude), angular_rate=rate,
+            nav_angular_rate=rate.copy() if nav_angular_rate is None
+            else np.asarray(nav_angular_rate, dtype=float).reshape(3),
+            nav_altitude=altitude if nav_altitude is None else float(nav_altitude),
+            velocity=np.asarray(velocity, dtype=float).reshape(3), ground_z=ground_z,
+        )
+
     def truth(self) -> dict:
         """True state of the frame (JSON-able; scoring only)."""
         return {
@@ -337,6 +460,43 @@ def look_at(position, point, heading: float = 0.0) -> np.ndarray:
 
 def _vee(m: np.ndarray) -> np.ndarray:
     return np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]]) * 0.5
+
+
+def as_pose(pose) -> np.ndarray:
+    """A world-from-sensor pose, 4x4 float, from any of its accepted forms.
+
+    Parameters
+    ----------
+    pose : array_like
+        * (4, 4): the pose itself (rotation orthonormal, last row ``0 0 0 1``);
+        * (2, 3): ``(position, look_at_point)``, m: boresight from the position to
+          the point, image up toward north (:func:`look_at` with heading 0);
+        * (3,): a position, m: a nadir sensor, north up
+          (:func:`~landsafe.terrain.frames.nadir_pose`).
+    """
+    try:
+        a = np.asarray(pose, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError("pose: expected a 4x4 matrix, (position, look_at) or a position "
+                          "(3,)") from None
+    if a.shape == (4, 4):
+        out = a.copy()
+        r = out[:3, :3]
+        if not (np.allclose(r.T @ r, np.eye(3), atol=1e-6) and np.allclose(out[3], [0, 0, 0, 1])):
+            raise ConfigError("pose: a 4x4 world-from-sensor matrix needs an orthonormal "
+                              "rotation and a last row 0 0 0 1")
+    elif a.shape == (2, 3):
+        out = np.eye(4)
+        out[:3, :3] = look_at(a[0], a[1])
+        out[:3, 3] = a[0]
+    elif a.shape == (3,):
+        out = nadir_pose(a)
+    else:
+        raise ConfigError(f"pose: shape {a.shape}: expected (4, 4), (position, look_at) "
+                          "= (2, 3) or a position (3,)")
+    if not np.all(np.isfinite(out)):
+        raise ConfigError("pose: expected finite numbers")
+    return out
 
 
 def _small_rotation(v: np.ndarray) -> np.ndarray:
@@ -386,7 +546,7 @@ class Descent:
         elif not isinstance(spec, DescentSpec):
             spec = from_mapping(DescentSpec, spec)
         if overrides:
-            spec = from_mapping(DescentSpec, {**to_mapping(spec), **overrides})
+            spec = spec.replace(**overrides)
         self.spec = spec
         self.target = np.asarray(target, dtype=float).reshape(2)
         self.ground_z = float(ground_z)
@@ -636,7 +796,8 @@ class Descent:
     def to_dict(self) -> dict:
         """JSON-able record: spec, initial ``target``, ``ground_z``, seeds and, once
         re-planned, ``retargets`` = ``[[time_s, x, y], ...]`` (:meth:`from_dict`
-        replays them)."""
+        replays them); off the Mars defaults also ``phases``
+        (:meth:`DescentSpec.phases`: gravity, each phase's thrust acceleration)."""
         d = {
             "spec": self.spec.to_dict(),
             "target": self.initial_target.tolist(),
@@ -645,6 +806,8 @@ class Descent:
         }
         if self.retargets:
             d["retargets"] = [[t, float(p[0]), float(p[1])] for t, p in self.retargets]
+        if self.spec.records_body:  # Mars records stay as they were (datasets' bytes)
+            d["phases"] = self.spec.phases()
         return d
 
     @classmethod

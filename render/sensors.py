@@ -45,6 +45,7 @@ import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 
+from landsafe.terrain.bodies import body as body_preset
 from landsafe.terrain.config import (
     ConfigError,
     bounds,
@@ -54,7 +55,7 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
-from landsafe.terrain.tables import SENSORS, TIER_SENSORS
+from landsafe.terrain.tables import SENSORS, TIER_FLOORS_M, TIER_SENSORS, tier_of_altitude
 
 __all__ = ["RadarSpec", "CameraSpec", "LidarSpec", "TierSpec", "SensorRig", "SENSORS"]
 
@@ -289,8 +290,8 @@ class TierSpec:
     tier (8000 m is tier 2, 1000 m is tier 3).
     """
 
-    tier2_top: float = field(default=8000.0, metadata=bounds(0.0, 1e6))
-    tier3_top: float = field(default=1000.0, metadata=bounds(0.0, 1e6))
+    tier2_top: float = field(default=TIER_FLOORS_M[0], metadata=bounds(0.0, 1e6))
+    tier3_top: float = field(default=TIER_FLOORS_M[1], metadata=bounds(0.0, 1e6))
 
     def __post_init__(self):
         validate(self, _path="tiers")
@@ -336,6 +337,11 @@ class SensorRig:
             out[name] = replace(cur, **value) if isinstance(value, dict) else value
         return replace(self, **out)
 
+    def for_body(self, body) -> SensorRig:
+        """Copy with the camera photometry of a planetary body preset (BSDF, limb
+        darkening, sun irradiance; :meth:`landsafe.terrain.bodies.Body.rig_defaults`)."""
+        return self.replace(**body_preset(body).rig_defaults())
+
     def spec(self, name: str):
         if name not in SENSORS:
             raise ConfigError(f"sensor = {name!r}: expected one of {', '.join(SENSORS)}")
@@ -343,11 +349,7 @@ class SensorRig:
 
     def tier(self, altitude: float) -> int:
         """Tier (1, 2, 3) of an altitude above ground, metres (Table 2)."""
-        if altitude > self.tiers.tier2_top:
-            return 1
-        if altitude > self.tiers.tier3_top:
-            return 2
-        return 3
+        return tier_of_altitude(altitude, floors=(self.tiers.tier2_top, self.tiers.tier3_top))
 
     def active(self, altitude: float) -> tuple[str, ...]:
         """Sensor names active at ``altitude`` (Table 2)."""
