@@ -1,6 +1,7 @@
-"""``landsafe render ...``: render one descent frame of a procedural terrain as a sample.
+"""``landsafe render ...``: render one descent frame of a terrain (procedural or a DEM) as a sample.
 
     landsafe render frame --seed 1 --altitude 3000 --out build/frame-3km
+    landsafe render frame --dem site.tif --altitude 300 --out build/site-300
     landsafe render frame --seed 1 --altitude 500 --sun-elevation 20 --out build/f500
     landsafe render frame --body moon --altitude 400 --sun-elevation 8 --out build/moon-400
     landsafe assess build/f500 --model build/models/small.json
@@ -23,6 +24,7 @@ from pathlib import Path
 from landsafe.render.footprint import DEFAULT_VERTEX_BUDGET
 from landsafe.terrain.argtypes import non_negative_int, positive_int
 from landsafe.terrain.bodies import BODIES, DEFAULT_BODY
+from landsafe.terrain.cli import add_terrain_args, terrain_from_args
 
 __all__ = ["register"]
 
@@ -38,15 +40,9 @@ def _altitude(text: str) -> float:
 
 
 def _terrain(args):
-    """The terrain ``render frame`` renders: ``--spec`` (or the defaults) at ``--seed``,
-    the ``--body``'s rock abundance under the spec's own keys."""
-    from landsafe.terrain import Terrain, TerrainSpec
-    from landsafe.terrain.bodies import body, merge_defaults
-    from landsafe.terrain.config import load_toml
-
-    spec = load_toml(args.spec) if args.spec else {}
-    spec = TerrainSpec.from_mapping(merge_defaults(body(args.body).terrain_defaults(), spec))
-    return Terrain(spec, seed=args.seed)
+    """The terrain ``render frame`` renders: ``--dem`` (with its detail) or ``--spec`` (or the
+    defaults), at ``--seed``, the ``--body``'s rock abundance under the spec's own keys."""
+    return terrain_from_args(args, body=args.body)
 
 
 def _rig(args):
@@ -90,11 +86,17 @@ def _cmd_frame(args) -> int:
     out = Path(args.out)
     with console.status("building terrain"):
         terrain = _terrain(args)
-        gz = float(np.asarray(terrain.height(np.array([0.0]), np.array([0.0])))[0])
+        tx, ty = args.target
+        gz = float(np.asarray(terrain.height(np.array([tx]), np.array([ty])))[0])
+        if not np.isfinite(gz):
+            raise ConfigError(f"--target {tx:g} {ty:g}: the terrain has no height there "
+                              "(outside the DEM or on no-data)")
     descent = Descent(frame_altitudes=[args.altitude], seed=args.seed, ground_z=gz, rig=rig,
-                      start_altitude=max(10000.0, args.altitude), body=args.body)
+                      start_altitude=max(10000.0, args.altitude), body=args.body,
+                      target=(tx, ty))
     frame = descent.frames[0]
-    identity = {"sample": out.name, "split": None, "terrain": f"seed-{args.seed}",
+    name = f"dem-{Path(args.dem).stem}-seed-{args.seed}" if args.dem else f"seed-{args.seed}"
+    identity = {"sample": out.name, "split": None, "terrain": name,
                 "descent": 0, "frame": 0, "recipe": None, "recipe_hash": None,
                 "seeds": {"terrain": args.seed, "trajectory": args.seed,
                           "noise": args.noise_seed},
@@ -121,10 +123,12 @@ def register(sub) -> None:
     rsub.required = True
     f = rsub.add_parser("frame", help="render one frame as a sample folder (EXR, labels, "
                         "meta.json, PNG previews); landsafe assess reads it")
-    f.add_argument("--seed", type=non_negative_int, default=0, help="terrain and descent seed")
     f.add_argument("--altitude", type=_altitude, required=True, help="altitude above ground, m")
     f.add_argument("--out", required=True, help="output folder (the sample folder)")
-    f.add_argument("--spec", default=None, help="terrain spec TOML (default: built-in)")
+    add_terrain_args(f)
+    f.add_argument("--target", type=float, nargs=2, default=(0.0, 0.0), metavar=("X", "Y"),
+                   help="the point below the lander, m, terrain frame (default 0 0: the "
+                   "terrain's origin, a DEM window's centre)")
     f.add_argument("--rig", default=None, help="sensor rig TOML (default: paper Table 1)")
     f.add_argument("--body", choices=tuple(BODIES), default=DEFAULT_BODY,
                    help=f"planetary body preset: photometry, rock abundance, descent "

@@ -90,12 +90,11 @@ def terrain_from_record(record: dict):
     Raises ConfigError (or OSError for a DEM no longer where it was read).
     """
     if record.get("kind") == "dem":
-        geo = record.get("georef") or {}
-        src = geo.get("source") or {}
-        window = {k: src.get(k) for k in ("reproject", "centre", "size_m", "band",
-                                           "resolution_m") if src.get(k) is not None}
-        if "centre" in window:
-            window["centre"] = tuple(window["centre"])
-        base = read_dem_window(src["path"], **window)
+        src = (record.get("georef") or {}).get("source") or {}
+        read = dict(src.get("read") or {})
+        for k in ("centre", "size_m", "resolution_m"):
+            if isinstance(read.get(k), list):
+                read[k] = tuple(read[k])
+        base = read_dem_window(src["path"], **read)
         return DEMTerrain.from_dict(record, dem=base)
     return Terrain.from_dict(record)

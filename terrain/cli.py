@@ -76,17 +76,27 @@ def _band(text: str) -> int:
     return v
 
 
-def terrain_from_args(args):
-    """The terrain ``args`` name: a DEM (``--dem``, with detail) or a procedural one."""
+def terrain_from_args(args, *, body: str | None = None):
+    """The terrain ``args`` name: a DEM (``--dem``, with detail) or a procedural one.
+
+    ``body`` (a :mod:`~landsafe.terrain.bodies` preset name) puts its terrain
+    defaults (rock abundance) under the spec's or detail's own keys.
+    """
+    from landsafe.terrain.bodies import body as body_preset
+    from landsafe.terrain.bodies import merge_defaults
+    from landsafe.terrain.config import load_toml
+
+    defaults = body_preset(body).terrain_defaults() if body else {}
     if getattr(args, "dem", None) is None:
         dem_only = [f for f in ("reproject", "dem_centre", "dem_size", "detail", "no_detail")
                     if getattr(args, f, None)]
         if dem_only:
             raise ConfigError(f"--{dem_only[0].replace('_', '-')} needs --dem PATH")
-        from landsafe.terrain.spec import load_spec
+        from landsafe.terrain.spec import TerrainSpec
         from landsafe.terrain.terrain import Terrain
 
-        return Terrain(load_spec(args.spec), seed=args.seed)
+        spec = load_toml(args.spec) if args.spec else {}
+        return Terrain(TerrainSpec.from_mapping(merge_defaults(defaults, spec)), seed=args.seed)
     if args.spec is not None:
         raise ConfigError("--spec is a procedural terrain spec; with --dem use --detail TOML")
     from landsafe.terrain.dem import load_dem
@@ -97,8 +107,9 @@ def terrain_from_args(args):
                    size_m=args.dem_size, band=args.band)
     if args.no_detail:
         return dem
-    detail = DEMDetailSpec.from_toml(args.detail) if args.detail else DEMDetailSpec()
-    return dem.with_detail(detail, seed=args.seed)
+    detail = load_toml(args.detail) if args.detail else {}
+    return dem.with_detail(DEMDetailSpec.from_mapping(merge_defaults(defaults, detail)),
+                           seed=args.seed)
 
 
 def _common(p: argparse.ArgumentParser, *, size: float, resolution: int) -> None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -33,7 +34,12 @@ import numpy as np
 from landsafe.terrain.catalogue import Catalogue, Crater, Rock
 from landsafe.terrain.config import ConfigError
 from landsafe.terrain.craters import sample_crater_diameters
-from landsafe.terrain.dem_detail import DEMDetailSpec, estimate_roughness, unit_noise_stats
+from landsafe.terrain.dem_detail import (
+    DEMDetailSpec,
+    detail_slope_rms_deg,
+    estimate_roughness,
+    unit_noise_stats,
+)
 from landsafe.terrain.interp import RasterInterpolator
 from landsafe.terrain.noise import fbm, fbm_grid, octave_plan
 from landsafe.terrain.raster import Georef, read_dem, write_dem
@@ -41,10 +47,12 @@ from landsafe.terrain.rocks import sample_rocks
 from landsafe.terrain.surface import SurfaceBase
 from landsafe.terrain.terrain import albedo_field
 
-__all__ = ["DEFAULT_ALBEDO", "DEMTerrain", "dem_window", "save_dem", "load_dem"]
+__all__ = ["DEFAULT_ALBEDO", "MAX_CRATERS", "DEMTerrain", "dem_window", "save_dem", "load_dem"]
 
 #: Seed streams of a DEM terrain's detail (children of ``SeedSequence(seed)``, in this order).
 _STREAMS = ("noise", "craters", "rocks", "albedo")
+#: Most small craters a DEM terrain's detail may draw (memory and evaluation time).
+MAX_CRATERS = 100_000
 #: Albedo of a DEM terrain given neither a map, a constant nor a procedural field.
 DEFAULT_ALBEDO = 0.2
 
@@ -183,6 +191,17 @@ class DEMTerrain(SurfaceBase):
                     self._plan = octave_plan(amplitude_m=amp, hurst=hurst, max_wavelength_m=top,
                                              min_wavelength_m=nz.min_wavelength_m,
                                              seed=noise_seed)
+                    if nz.amplitude_m is None and nz.max_slope_rms_deg > 0:
+                        slope = detail_slope_rms_deg(self._plan)
+                        cap = math.tan(math.radians(nz.max_slope_rms_deg))
+                        if slope > nz.max_slope_rms_deg:  # scale the auto amplitude to the cap
+                            amp *= cap / math.tan(math.radians(slope))
+                            self.detail_amplitude_m = float(amp)
+                            self.roughness = {**self.roughness, "capped_from_slope_deg": slope,
+                                              "amplitude_m": float(amp)}
+                            self._plan = octave_plan(
+                                amplitude_m=amp, hurst=hurst, max_wavelength_m=top,
+                                min_wavelength_m=nz.min_wavelength_m, seed=noise_seed)
             if sp.albedo_enabled:
                 # Same slowly varying field as the procedural terrain (Terrain.__init__).
                 self._albedo_plan = octave_plan(
@@ -215,13 +234,24 @@ class DEMTerrain(SurfaceBase):
         """``(x_min, x_max, y_min, y_max)`` (m) where craters and rocks are drawn."""
         if self.detail is not None and self.detail.region_m is not None:
             return self.detail.region_m
-        return self.extent
+        xa, xb, ya, yb = self.extent
+        side = self.detail.region_size_m if self.detail is not None else 0.0
+        if not side:
+            return self.extent
+        cx, cy, h = 0.5 * (xa + xb), 0.5 * (ya + yb), 0.5 * side
+        return (max(xa, cx - h), min(xb, cx + h), max(ya, cy - h), min(yb, cy + h))
 
     def _draw_craters(self, cs, rng) -> tuple[Crater, ...]:
         if not cs.enabled:
             return ()
         xa, xb, ya, yb = self.region
         lam = cs.expected_count((xb - xa) * (yb - ya), self.pixel_m)
+        if lam > MAX_CRATERS:
+            raise ConfigError(
+                f"craters: {lam:,.0f} small craters expected over the detail region "
+                f"{(xb - xa) / 1e3:.1f} x {(yb - ya) / 1e3:.1f} km at density_per_km2 = "
+                f"{cs.density_per_km2:g}; expected at most {MAX_CRATERS:,}: make region_m or "
+                "region_size_m smaller, or the density lower")
         n = int(rng.poisson(lam)) if lam > 0 else 0
         if n == 0:
             return ()
@@ -439,6 +469,15 @@ def save_dem(path, z, *, x0: float, y0: float, dx: float, dy: float | None = Non
     return path
 
 
+def _plain(v):
+    """A number or pair as JSON-able floats (None stays None)."""
+    if v is None:
+        return None
+    if isinstance(v, (int, float)):
+        return float(v)
+    return [float(x) for x in v]
+
+
 def load_dem(path, *, reproject: bool = False, centre=None, size_m=None, band: int = 1,
              resolution_m=None, x0: float | None = None, y0: float | None = None,
              dx: float | None = None, dy: float | None = None,
@@ -475,6 +514,11 @@ def load_dem(path, *, reproject: bool = False, centre=None, size_m=None, band: i
         r = read_dem(path, reproject=reproject, centre=centre, size_m=size_m, band=band,
                      resolution_m=resolution_m)
         z, gx0, gy0, gdx, gdy, georef = r.z, r.x0, r.y0, r.dx, r.dy, r.georef
+        # how it was read, so the same window can be read again (a dataset's figures)
+        read = {"reproject": bool(reproject), "band": int(band),
+                "centre": None if centre is None else [float(c) for c in centre],
+                "size_m": _plain(size_m), "resolution_m": _plain(resolution_m)}
+        georef = replace(georef, source={**georef.source, "read": read})
     nx0 = gx0 if x0 is None else float(x0)
     ny0 = gy0 if y0 is None else float(y0)
     ndx = gdx if dx is None else float(dx)

@@ -64,7 +64,7 @@ from landsafe.terrain.config import (
     to_mapping,
     validate,
 )
-from landsafe.terrain.noise import gradient_noise
+from landsafe.terrain.noise import fbm, gradient_noise
 from landsafe.terrain.spec import RockSpec
 
 __all__ = [
@@ -77,6 +77,7 @@ __all__ = [
     "structure_function",
     "model_structure_function",
     "estimate_roughness",
+    "detail_slope_rms_deg",
 ]
 
 #: Range of the Hurst exponent the auto estimate may return.
@@ -110,6 +111,14 @@ class DEMNoiseSpec:
     hurst: float | None = field(default=None, metadata=bounds(0.0, 1.5))
     max_wavelength_m: float | None = field(default=None, metadata=bounds(1e-3, 1e6))
     min_wavelength_m: float = field(default=0.25, metadata=bounds(1e-3, 1e6))
+    #: Cap on the RMS slope (deg) the detail alone adds over 1 m baselines when
+    #: ``amplitude_m`` is auto (0: no cap). Continuing a coarse DEM's spectrum over
+    #: two decades or more of scale (a 75 m SRTM-class DEM down to 0.25 m) makes
+    #: metre-scale slopes of 30 deg and more, which no landing site has: the auto
+    #: amplitude is scaled down to this cap. 12 deg is a rough plain at 1 m (an
+    #: assumption, between the few degrees of smooth Mars landing sites and the
+    #: 15 deg mission slope limits); a stated amplitude is never capped.
+    max_slope_rms_deg: float = field(default=12.0, metadata=bounds(0.0, 80.0))
 
     def __post_init__(self):
         validate(self, _path="noise")
@@ -163,7 +172,11 @@ class DEMDetailSpec:
     """What a :class:`DEMTerrain` adds below the DEM's resolution (with a seed).
 
     ``region_m`` = ``(x_min, x_max, y_min, y_max)`` (m, terrain frame) where
-    craters and rocks are drawn (default: the DEM's extent). The rock fields'
+    craters and rocks are drawn. Default: the square of side ``region_size_m``
+    (2048 m) centred on the DEM window's centre, inside the DEM's extent: small
+    craters and rocks matter where the lander looks closely (tier 3 sees well under
+    1 km), and over a whole 30 km DTM the default crater density alone would be
+    half a million craters (``region_size_m = 0``: the whole extent). The rock fields'
     ``field_x_m`` / ``field_y_m`` (and the drawn fields' region) are taken
     relative to the centre of that region, so the default is a 300 m field at
     abundance 0.08 (the procedural terrain's Mars-like default) in the middle
@@ -179,6 +192,7 @@ class DEMDetailSpec:
     albedo_min: float = field(default=0.10, metadata=bounds(0.0, 1.0))
     albedo_max: float = field(default=0.35, metadata=bounds(0.0, 1.0))
     region_m: tuple[float, float, float, float] | None = None
+    region_size_m: float = field(default=2048.0, metadata=bounds(0.0, 1e7))
 
     def __post_init__(self):
         validate(self)
@@ -379,3 +393,21 @@ def estimate_roughness(z: np.ndarray, *, dx: float, dy: float, top_wavelength_m:
     return {"amplitude_m": float(amp), "hurst": float(hurst),
             "nu_m": {f"{_LAG_A}px": meas[_LAG_A], f"{_LAG_B}px": meas[_LAG_B]},
             "resolved_wavelengths_m": [float(v) for v in lam[1:]]}
+
+
+def detail_slope_rms_deg(plan, *, baseline_m: float = 1.0, n: int = 4096) -> float:
+    """RMS slope (deg) of an fBm ``plan`` over ``baseline_m`` baselines (sampled, fixed points).
+
+    ``tan(slope) = |z(p + b u) - z(p)| / b`` for ``n`` points ``p`` and unit
+    directions ``u`` drawn from a fixed stream (the same for every plan), so
+    the value is deterministic. The fBm is linear in its amplitude: scaling
+    the amplitude by ``k`` scales ``tan(slope)`` by ``k``.
+    """
+    if not plan:
+        return 0.0
+    rng = np.random.default_rng(20261215)
+    p = rng.uniform(-1e4, 1e4, (2, n))
+    a = rng.uniform(0.0, 2.0 * np.pi, n)
+    z0 = fbm(p[0], p[1], plan)
+    z1 = fbm(p[0] + baseline_m * np.cos(a), p[1] + baseline_m * np.sin(a), plan)
+    return math.degrees(math.atan(float(np.sqrt(np.mean(((z1 - z0) / baseline_m) ** 2)))))
