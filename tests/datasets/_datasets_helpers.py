@@ -108,3 +108,32 @@ class FakeRenderer:
             extra_meta={"terrain_spec": draw_terrain_spec(self.recipe, task)},
             catalogue={"craters": [], "rocks": [[1.0, 2.0, 0.5, 0.3]],
                        "terrain_seed": seeds["terrain"]["seed"]})
+
+
+def tiny_model(path):
+    """A model file of the default feature set: untrained fuzzy and evidential engines, a
+    Bayes engine per tier fitted on random features (enough for assess to run)."""
+    import json
+
+    from _engines_helpers import random_landsafe_features
+
+    from landsafe.fusion import BayesEngine, EvidentialEngine, FuzzyEngine
+    from landsafe.fusion.bayes import TieredBayes
+    from landsafe.fusion.model import MODEL_SCHEMA, MODEL_VERSION
+
+    rng = np.random.default_rng(0)
+    fz = FuzzyEngine(feature_set="landsafe")
+    ev = EvidentialEngine(fuzzy=fz)
+    bayes = {}
+    for tier in (1, 2, 3):
+        f = random_landsafe_features(rng, (400,), tier=tier)
+        bayes[tier] = BayesEngine(tier, feature_set="landsafe").fit(f, rng.random(400) < 0.5)
+    part = {"fuzzy": fz.to_dict(), "bayes": TieredBayes(bayes).to_dict(),
+            "evidential": {"form": ev.form, "score": ev.score, "reliability": ev.reliability,
+                           "use_certainty": True},
+            "weights": None, "learned": {}, "ceiling": None, "calibrators": {},
+            "operating_points": {}}
+    path.write_text(json.dumps({"schema": MODEL_SCHEMA, "schema_version": MODEL_VERSION,
+                                "default_feature_set": "landsafe",
+                                "feature_sets": {"landsafe": part}}))
+    return path

@@ -1,44 +1,18 @@
 """``landsafe render frame`` writes a sample folder that ``landsafe assess`` and the reader open;
 body presets in recipes."""
 
-import json
 
-import numpy as np
 import pytest
-from _engines_helpers import random_landsafe_features
+from _datasets_helpers import tiny_model
 
 from landsafe.datasets.cli import main
 from landsafe.datasets.reader import open_sample
 from landsafe.datasets.recipe import recipe_from_mapping
 from landsafe.datasets.writer import verify_sample_dir
-from landsafe.fusion import BayesEngine, EvidentialEngine, FuzzyEngine
-from landsafe.fusion.bayes import TieredBayes
-from landsafe.fusion.model import MODEL_SCHEMA, MODEL_VERSION
 from landsafe.terrain.config import ConfigError
 
 FRAME = ["render", "frame", "--altitude", "400", "--camera-size", "64",
          "--vertex-budget", "60000", "--cells", "16"]
-
-
-def _tiny_model(path):
-    """A model file of the default feature set: untrained fuzzy and evidential engines, a
-    Bayes engine per tier fitted on random features (enough for assess to run)."""
-    rng = np.random.default_rng(0)
-    fz = FuzzyEngine(feature_set="landsafe")
-    ev = EvidentialEngine(fuzzy=fz)
-    bayes = {}
-    for tier in (1, 2, 3):
-        f = random_landsafe_features(rng, (400,), tier=tier)
-        bayes[tier] = BayesEngine(tier, feature_set="landsafe").fit(f, rng.random(400) < 0.5)
-    part = {"fuzzy": fz.to_dict(), "bayes": TieredBayes(bayes).to_dict(),
-            "evidential": {"form": ev.form, "score": ev.score, "reliability": ev.reliability,
-                           "use_certainty": True},
-            "weights": None, "learned": {}, "ceiling": None, "calibrators": {},
-            "operating_points": {}}
-    path.write_text(json.dumps({"schema": MODEL_SCHEMA, "schema_version": MODEL_VERSION,
-                                "default_feature_set": "landsafe",
-                                "feature_sets": {"landsafe": part}}))
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +23,7 @@ def frame_dir(tmp_path_factory):
 
 
 def test_render_frame_then_assess(frame_dir, tmp_path, capsys):
-    model = _tiny_model(tmp_path / "model.json")
+    model = tiny_model(tmp_path / "model.json")
     capsys.readouterr()
     assert main(["assess", str(frame_dir), "--model", str(model)]) == 0
     out = capsys.readouterr().out
