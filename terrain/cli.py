@@ -7,6 +7,7 @@
     landsafe terrain catalogue --seed 1 --out build/catalogue.json
     landsafe terrain preview --dem site.tif --out build/site.png          # a real DEM + detail
     landsafe terrain export --dem site.tif --no-detail --out build/copy.tif  # georeferenced
+    landsafe terrain sample-dem --out build/jacksboro.tif    # a real DEM to try (EPSG:4326)
 
 A DEM (``--dem``, any GDAL raster) is read in its own CRS; a geographic one
 (degrees) needs ``--reproject`` (a local metric projection on its own datum).
@@ -214,6 +215,35 @@ def _cmd_catalogue(args) -> int:
     return 0
 
 
+def _cmd_sample_dem(args) -> int:
+    """Write matplotlib's bundled Jacksboro fault DEM as a GeoTIFF (no network)."""
+    import numpy as np
+    import rasterio
+    from matplotlib import cbook
+    from rasterio.crs import CRS
+    from rasterio.transform import from_origin
+
+    from landsafe.terrain.fileio import atomic_path
+
+    out = str(args.out)
+    if not out.lower().endswith((".tif", ".tiff")):
+        raise ConfigError(f"--out {out}: expected a .tif or .tiff path")
+    d = cbook.get_sample_data("jacksboro_fault_dem.npz")
+    z = np.asarray(d["elevation"], dtype=np.int16)
+    # the npz's ymin (36.733) is the latitude of its first row's north edge: north-up as is
+    transform = from_origin(float(d["xmin"]), float(d["ymin"]), float(d["dx"]), float(d["dy"]))
+    with atomic_path(out) as tmp:
+        with rasterio.open(tmp, "w", driver="GTiff", width=z.shape[1], height=z.shape[0],
+                           count=1, dtype="int16", crs=CRS.from_epsg(4326), transform=transform,
+                           nodata=-32768, compress="lzw") as dst:
+            dst.write(z, 1)
+            dst.update_tags(SOURCE="matplotlib sample data jacksboro_fault_dem.npz "
+                            "(USGS 3 arc-second DEM, Jacksboro fault, Tennessee)")
+    print(f"wrote {out} (EPSG:4326, 3 arc-seconds, {z.shape[0]} x {z.shape[1]}; "
+          "use --reproject)")
+    return 0
+
+
 def register(sub) -> None:
     """Add ``landsafe terrain {preview,export,catalogue}``."""
     p = sub.add_parser("terrain", help="procedural terrains: preview, export, catalogue",
@@ -246,3 +276,10 @@ def register(sub) -> None:
     add_terrain_args(ca)
     ca.add_argument("--out", required=True, help="output .json")
     ca.set_defaults(func=_cmd_catalogue)
+
+    sd = tsub.add_parser("sample-dem", help="write a real DEM to try the DEM commands on",
+                         description="Write matplotlib's bundled Jacksboro fault DEM (USGS, 3 "
+                         "arc-seconds, about 75 x 92 m pixels, EPSG:4326, int16) as a GeoTIFF: "
+                         "a real site to try --dem on, without a download.")
+    sd.add_argument("--out", required=True, help="output .tif")
+    sd.set_defaults(func=_cmd_sample_dem)

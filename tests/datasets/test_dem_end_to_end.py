@@ -213,3 +213,28 @@ def test_a_dataset_built_over_the_dem(jacksboro_files, tmp_path, capsys):
     assert "site.tif" in card and "UTM zone 16N" in card
     cat = json.loads(next((out / "terrains").glob("*/catalogue.json")).read_text())
     assert cat["rocks"] and cat["craters"]  # the detail's hazards are in the catalogue
+    # trained and evaluated like any dataset; metrics.json (and the report) name the source
+    model, res = tmp_path / "m.json", tmp_path / "res"
+    assert main(["train", str(out), "--out", str(model), "--quiet"]) == 0
+    assert main(["evaluate", str(out), "--model", str(model), "--out", str(res), "--no-faults",
+                 "--bootstrap", "20", "--quiet"]) == 0
+    metrics = json.loads((res / "metrics.json").read_text())
+    src = metrics["dataset"]["terrain"]
+    assert src["kind"] == "dem" and src["dem"].endswith("site.tif")
+    assert "UTM zone 16N" in src["crs"] and len(src["sha256"]) == 64
+    assert main(["report", str(res)]) == 0
+    report = (res / "report.md").read_text()
+    assert "site.tif" in report and "UTM zone 16N" in report
+
+
+def test_sample_dem_writes_the_jacksboro_dem_as_published(jacksboro, tmp_path):
+    out = tmp_path / "jacksboro.tif"
+    assert main(["terrain", "sample-dem", "--out", str(out)]) == 0
+    with rasterio.open(out) as src:
+        assert src.crs == rasterio.crs.CRS.from_epsg(4326)
+        assert np.array_equal(src.read(1), jacksboro["elevation"])
+        # first row = north edge at the npz's ymin, pixel edges on the npz's bounds
+        assert src.bounds.top == pytest.approx(jacksboro["north"])
+        assert src.bounds.bottom == pytest.approx(jacksboro["south"])
+        assert src.bounds.left == pytest.approx(float(jacksboro["xmin"]))
+        assert src.bounds.right == pytest.approx(float(jacksboro["xmax"]))
