@@ -312,11 +312,14 @@ class Recipe:
 
     # -- derived --------------------------------------------------------------
     def to_mapping(self) -> dict:
-        """Plain nested dict (TOML/JSON-able); no ``body`` key when none is set (the
-        recipes that name none keep their canonical text and hash)."""
+        """Plain nested dict (TOML/JSON-able); no ``body`` key when none is set and no
+        ``terrain.dem*`` keys without a DEM (the recipes that use neither keep their
+        canonical text and hash)."""
         d = to_mapping(self)
         if d["body"] is None:
             del d["body"]
+        if not d["terrain"]["dem"]:
+            d["terrain"] = {k: v for k, v in d["terrain"].items() if not k.startswith("dem")}
         return d
 
     def to_toml(self) -> str:
