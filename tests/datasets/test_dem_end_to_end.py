@@ -238,3 +238,27 @@ def test_sample_dem_writes_the_jacksboro_dem_as_published(jacksboro, tmp_path):
         assert src.bounds.bottom == pytest.approx(jacksboro["south"])
         assert src.bounds.left == pytest.approx(float(jacksboro["xmin"]))
         assert src.bounds.right == pytest.approx(float(jacksboro["xmax"]))
+
+
+def test_recipe_dem_keys_and_the_canonical_text(jacksboro_files, tmp_path):
+    from landsafe.datasets.recipe import load_recipe, recipe_from_mapping
+    from landsafe.terrain.config import ConfigError
+
+    # recipes without a DEM write no dem keys (their hash is what it was before DEMs)
+    assert "dem" not in load_recipe("small").to_toml()
+    r = recipe_from_mapping({"terrain": {"dem": str(jacksboro_files["utm"]),
+                                         "dem_centre": [[1.0, 2.0], [3.0, 4.0]]}},
+                            check_deep=False)
+    assert r.terrain.dem_window(3)["centre"] == (3.0, 4.0)
+    assert 'dem = "' in r.to_toml()
+    for bad, word in (({"dem_size_m": 100.0}, "terrain.dem is empty"),
+                      ({"dem": "x.tif", "dem_centre": [1.0]}, "dem_centre"),
+                      ({"dem": "x.tif", "dem_band": 0}, "dem_band")):
+        with pytest.raises(ConfigError, match=word):
+            recipe_from_mapping({"terrain": bad}, check_deep=False)
+    # a window outside the raster fails on load, before any rendering
+    p = tmp_path / "r.toml"
+    p.write_text(f'[terrain]\ndem = "{jacksboro_files["utm"]}"\ndem_centre = [0.0, 0.0]\n'
+                 'dem_size_m = 1000.0\n')
+    with pytest.raises(ConfigError, match=r"r\.toml.*terrain\.dem"):
+        load_recipe(p)
