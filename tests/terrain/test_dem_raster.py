@@ -416,3 +416,13 @@ def test_georef_json_round_trip(jacksboro_files):
     assert back == g
     X, Y = np.array([1.0e3, -2.5e4]), np.array([3.0, 7.0e3])
     np.testing.assert_allclose(g.to_source(*g.from_source(X, Y)), (X, Y))
+
+
+@pytest.mark.parametrize("compress", ["lzw", "deflate", "zstd", "packbits", "lerc"])
+def test_every_common_gdal_compression_reads_bit_exact(tmp_path, compress):
+    z = np.random.default_rng(5).normal(500.0, 40.0, (50, 60)).astype(np.float32)
+    path = write_geotiff(tmp_path / f"{compress}.tif", z, crs=CRS.from_epsg(32616),
+                         transform=from_origin(700000.0, 4000000.0, 10.0, 10.0),
+                         compress=compress, tiled=True, blockxsize=16, blockysize=16)
+    dem = load_dem(path)
+    assert np.array_equal(dem.z[::-1], z)  # row 0 = south in landsafe, north in the file
