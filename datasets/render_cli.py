@@ -65,7 +65,7 @@ def _cmd_frame(args) -> int:
 
     from landsafe.datasets.recipe import GridRecipe
     from landsafe.datasets.renderer import render_sample
-    from landsafe.datasets.writer import write_sample
+    from landsafe.datasets.writer import check_sample_target, write_sample
     from landsafe.render.descent import Descent
     from landsafe.render.geometry import Sun
     from landsafe.render.io import preview_pngs
@@ -84,6 +84,7 @@ def _cmd_frame(args) -> int:
         raise ConfigError(str(exc)) from None
     rig = _rig(args)
     out = Path(args.out)
+    check_sample_target(out)  # before the work, not after it
     with console.status("building terrain"):
         terrain = _terrain(args)
         tx, ty = args.target

@@ -33,6 +33,7 @@ from landsafe.terrain.fileio import atomic_write_bytes, json_safe
 
 __all__ = [
     "BuildError",
+    "check_sample_target",
     "SampleData",
     "encode_sample",
     "commit_sample",
@@ -204,13 +205,29 @@ def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes], *,
     return sha256_bytes(files[SUMS])
 
 
+def check_sample_target(folder: str | Path) -> None:
+    """Raise BuildError unless :func:`write_sample` may write ``folder``.
+
+    Absent, empty or a sample folder (``meta.json`` and ``SHA256SUMS``) is fine;
+    a file, or a folder holding anything else, is refused (call it before the work).
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise BuildError(f"{folder}: exists and is not a folder")
+    if folder.is_dir() and any(folder.iterdir()) and not (
+            (folder / "meta.json").is_file() and (folder / "SHA256SUMS").is_file()):
+        raise BuildError(f"{folder}: exists and is not a sample folder (no meta.json and "
+                         "SHA256SUMS); refusing to replace it: choose a new --out")
+
+
 def write_sample(folder: str | Path, data: SampleData) -> list[Path]:
     """Write one sample as the folder ``folder`` (atomically), outside any dataset.
 
     The files are :func:`encode_sample`'s (a dataset sample's, plus ``data.files``),
     assembled in a hidden sibling folder and renamed into place; an existing
-    ``folder`` is replaced. ``data.terrain_files`` are not written (a dataset keeps
-    them once per terrain).
+    ``folder`` is replaced only if it is empty or a sample folder itself (it has
+    ``meta.json`` and ``SHA256SUMS``): any other folder is refused, never deleted.
+    ``data.terrain_files`` are not written (a dataset keeps them once per terrain).
 
     Returns
     -------
@@ -218,8 +235,7 @@ def write_sample(folder: str | Path, data: SampleData) -> list[Path]:
         The files written, sorted by name.
     """
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise BuildError(f"{folder}: exists and is not a folder")
+    check_sample_target(folder)
     files = encode_sample(data)
     folder.parent.mkdir(parents=True, exist_ok=True)
     partial = Path(tempfile.mkdtemp(prefix=f".{folder.name}.partial-", dir=folder.parent))

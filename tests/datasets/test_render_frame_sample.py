@@ -126,3 +126,14 @@ def test_a_moon_dataset_records_its_body(tmp_path):
     assert ds.recipe.body == "moon"
     card = (out / "README.md").read_text()
     assert "planetary body `moon`" in card and "Moon-like" in card
+
+
+def test_render_frame_never_replaces_a_folder_that_is_not_a_sample(tmp_path, capsys):
+    keep = tmp_path / "mine"
+    keep.mkdir()
+    (keep / "thesis.tex").write_text("years of work")
+    capsys.readouterr()
+    assert main([*FRAME, "--out", str(keep)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a sample folder" in err[0]
+    assert (keep / "thesis.tex").read_text() == "years of work"
