@@ -367,7 +367,7 @@ def read_dem(path, *, reproject: bool = False, centre=None, size_m=None, band: i
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
             with rasterio.open(path) as src:
-                base = {"path": str(path), "sha256": _sha256(path), "band": band,
+                base = {"path": str(path.resolve()), "sha256": _sha256(path), "band": band,
                         "driver": src.driver}
                 out = _read_open(path, src, base, reproject=reproject, centre=centre,
                                  size_m=size_m, band=band, resolution_m=resolution_m)
