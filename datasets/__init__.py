@@ -13,16 +13,36 @@ figures) is its own wing, :mod:`landsafe.datasets.evaluation`, which reads the
 truth. Nothing outside it imports it except the two toolkit-wide front ends
 that live here: the root ``landsafe`` command (:mod:`landsafe.datasets.cli`)
 and the runner of every stage's benchmarks (:mod:`landsafe.datasets.bench`).
+
+Every name is imported on first use (:mod:`landsafe.terrain.lazy`): ``import
+landsafe.datasets`` loads none of the build, plan or recipe machinery, so the base
+package (numpy, OpenEXR, pyarrow) reads datasets without the renderer installed.
 """
 
-from landsafe.datasets.build import BuildReport, build
-from landsafe.datasets.check import CheckReport, check_dataset
-from landsafe.datasets.plan import SampleTask, plan_samples
-from landsafe.datasets.reader import CellLabels, Dataset, OnboardObservation, Sample, TorchView
-from landsafe.datasets.reader import open_dataset as open  # noqa: A001
-from landsafe.datasets.recipe import Recipe, load_recipe, shipped_recipes
-from landsafe.datasets.table import cell_table, write_cell_table
-from landsafe.datasets.writer import BuildError, SampleData
+from landsafe.terrain.lazy import lazy_namespace
+
+_EXPORTS = {
+    "open": "landsafe.datasets.reader",
+    "Dataset": "landsafe.datasets.reader",
+    "Sample": "landsafe.datasets.reader",
+    "OnboardObservation": "landsafe.datasets.reader",
+    "CellLabels": "landsafe.datasets.reader",
+    "TorchView": "landsafe.datasets.reader",
+    "Recipe": "landsafe.datasets.recipe",
+    "load_recipe": "landsafe.datasets.recipe",
+    "shipped_recipes": "landsafe.datasets.recipe",
+    "SampleTask": "landsafe.datasets.plan",
+    "plan_samples": "landsafe.datasets.plan",
+    "SampleData": "landsafe.datasets.writer",
+    "build": "landsafe.datasets.build",
+    "BuildReport": "landsafe.datasets.build",
+    "BuildError": "landsafe.datasets.writer",
+    "check_dataset": "landsafe.datasets.check",
+    "CheckReport": "landsafe.datasets.check",
+    "cell_table": "landsafe.datasets.table",
+    "write_cell_table": "landsafe.datasets.table",
+}
+lazy_namespace(__name__, _EXPORTS, rename={"open": "open_dataset"})
 
 __all__ = [
     "open",

@@ -268,9 +268,11 @@ class Dataset:
 
     @cached_property
     def recipe(self):
+        """The dataset's ``recipe.toml`` as a :class:`~landsafe.datasets.recipe.Recipe`
+        (checked as a recipe, not against the renderer or its DEM: reading needs neither)."""
         from landsafe.datasets.recipe import load_recipe
 
-        return load_recipe(self.root / "recipe.toml")
+        return load_recipe(self.root / "recipe.toml", check_deep=False)
 
     def catalogue(self, terrain_id: str) -> dict:
         """The hazard catalogue of a terrain (``terrains/<id>/catalogue.json``)."""

@@ -16,27 +16,49 @@ every stage already imports.
 >>> t = Terrain(TerrainSpec(), seed=1)
 >>> z = t.height(x, y)            # any shape, metres, terrain frame (x east, y north)
 >>> t.catalogue.rocks[0].height   # metres above the local ground
+
+The names are imported on first use (:mod:`~landsafe.terrain.lazy`), so importing
+one module of the kernel (``landsafe.terrain.config``) does not import them all.
 """
 
-from landsafe.terrain.analytic import AnalyticTerrain, flat, tilted
-from landsafe.terrain.catalogue import Catalogue, Crater, Hill, Ridge, Rock
-from landsafe.terrain.dem import DEMTerrain, dem_window, load_dem, save_dem
-from landsafe.terrain.dem_detail import DEMCraterSpec, DEMDetailSpec, DEMNoiseSpec
-from landsafe.terrain.grid import SafetyGrid, frame_grid
-from landsafe.terrain.lander import LanderSpec
-from landsafe.terrain.mesh import export_mesh, mesh_window
-from landsafe.terrain.preview import write_preview
-from landsafe.terrain.spec import (
-    CraterSpec,
-    HillsSpec,
-    NoiseSpec,
-    RidgeSpec,
-    RockSpec,
-    TerrainSpec,
-    load_spec,
-)
-from landsafe.terrain.terrain import Terrain
-from landsafe.terrain.truth import GroundTruth, ground_truth, position_safety, safety_raster
+from landsafe.terrain.lazy import lazy_namespace
+
+_EXPORTS = {
+    "AnalyticTerrain": "landsafe.terrain.analytic",
+    "flat": "landsafe.terrain.analytic",
+    "tilted": "landsafe.terrain.analytic",
+    "Catalogue": "landsafe.terrain.catalogue",
+    "Crater": "landsafe.terrain.catalogue",
+    "Hill": "landsafe.terrain.catalogue",
+    "Ridge": "landsafe.terrain.catalogue",
+    "Rock": "landsafe.terrain.catalogue",
+    "DEMTerrain": "landsafe.terrain.dem",
+    "dem_window": "landsafe.terrain.dem",
+    "load_dem": "landsafe.terrain.dem",
+    "save_dem": "landsafe.terrain.dem",
+    "DEMCraterSpec": "landsafe.terrain.dem_detail",
+    "DEMDetailSpec": "landsafe.terrain.dem_detail",
+    "DEMNoiseSpec": "landsafe.terrain.dem_detail",
+    "SafetyGrid": "landsafe.terrain.grid",
+    "frame_grid": "landsafe.terrain.grid",
+    "LanderSpec": "landsafe.terrain.lander",
+    "export_mesh": "landsafe.terrain.mesh",
+    "mesh_window": "landsafe.terrain.mesh",
+    "write_preview": "landsafe.terrain.preview",
+    "CraterSpec": "landsafe.terrain.spec",
+    "HillsSpec": "landsafe.terrain.spec",
+    "NoiseSpec": "landsafe.terrain.spec",
+    "RidgeSpec": "landsafe.terrain.spec",
+    "RockSpec": "landsafe.terrain.spec",
+    "TerrainSpec": "landsafe.terrain.spec",
+    "load_spec": "landsafe.terrain.spec",
+    "Terrain": "landsafe.terrain.terrain",
+    "GroundTruth": "landsafe.terrain.truth",
+    "ground_truth": "landsafe.terrain.truth",
+    "position_safety": "landsafe.terrain.truth",
+    "safety_raster": "landsafe.terrain.truth",
+}
+lazy_namespace(__name__, _EXPORTS)
 
 __all__ = [
     "AnalyticTerrain",

@@ -18,7 +18,6 @@ rejection from the truncated D**-2 law with acceptance exp(-q (D - d_min))).
 from __future__ import annotations
 
 import numpy as np
-from scipy import integrate
 
 __all__ = [
     "golombek_q",
@@ -50,6 +49,8 @@ def rock_number_density(d, k: float) -> np.ndarray:
 
 def rocks_per_m2(k: float, d_min: float, d_max: float) -> float:
     """Expected number of rocks per m**2 with diameters in [d_min, d_max]."""
+    from scipy import integrate  # here, not at the top: reading a dataset needs no scipy
+
     val, _ = integrate.quad(lambda d: float(rock_number_density(d, k)), d_min, d_max,
                             limit=200)
     return float(val)

@@ -14,15 +14,27 @@ runner (:mod:`landsafe.datasets.bench`).
 The names below are re-exported here. The two entry points are imported from
 their modules, ``from landsafe.datasets.evaluation.train import train`` and
 ``from landsafe.datasets.evaluation.evaluate import evaluate``: re-exporting them
-here would hide the modules of the same name.
+here would hide the modules of the same name. The names are imported on first use
+(:mod:`landsafe.terrain.lazy`), so the command line registers its commands without
+importing the experiment's dependencies (scipy, scikit-learn, matplotlib).
 """
 
-from landsafe.datasets.evaluation.aggregate import aggregate, agreement_stats
-from landsafe.datasets.evaluation.assess import assess_sample
-from landsafe.datasets.evaluation.claims import check_claims
-from landsafe.datasets.evaluation.report import format_table, load_metrics, write_report
-from landsafe.datasets.evaluation.results import FrameResult, load_frame, save_frame
-from landsafe.datasets.evaluation.train import load_calibrators
+from landsafe.terrain.lazy import lazy_namespace
+
+_EXPORTS = {
+    "aggregate": "landsafe.datasets.evaluation.aggregate",
+    "agreement_stats": "landsafe.datasets.evaluation.aggregate",
+    "assess_sample": "landsafe.datasets.evaluation.assess",
+    "check_claims": "landsafe.datasets.evaluation.claims",
+    "format_table": "landsafe.datasets.evaluation.report",
+    "load_metrics": "landsafe.datasets.evaluation.report",
+    "write_report": "landsafe.datasets.evaluation.report",
+    "FrameResult": "landsafe.datasets.evaluation.results",
+    "load_frame": "landsafe.datasets.evaluation.results",
+    "save_frame": "landsafe.datasets.evaluation.results",
+    "load_calibrators": "landsafe.datasets.evaluation.train",
+}
+lazy_namespace(__name__, _EXPORTS)
 
 __all__ = [
     "load_calibrators",
