@@ -164,7 +164,8 @@ def _prepare_root(out: Path, recipe: Recipe) -> None:
         if old != recipe.hash:
             raise BuildError(
                 f"{out} holds a dataset of another recipe (hash {old[:12]}, this one "
-                f"{recipe.hash[:12]}): choose another --out or delete it")
+                f"{recipe.hash[:12]}{', with the --set overrides' if recipe.overrides else ''}"
+                "): choose another --out or delete it")
     atomic_write_text(rec, text)
     shutil.rmtree(out / PARTIAL, ignore_errors=True)  # leftovers of a killed build
 

@@ -93,7 +93,7 @@ def render_card(*, recipe: Recipe, lines: list[dict], planned: int) -> str:
     incomplete = "" if len(lines) == planned else (
         f"\n**Incomplete:** {len(lines)} of {planned} planned samples are present; "
         "rerun the build command to render the rest.\n")
-    dem_line = _dem_lines(r)
+    src_lines = _overrides_line(r) + _dem_lines(r)  # the --set overrides, the DEM source
     body_text = "Mars-like" if r.body in (None, "mars") else f"{r.body.capitalize()}-like"
     body_line = "" if r.body is None else (
         f"- planetary body `{r.body}` (landsafe.terrain.bodies: gravity, sun elevations, "
@@ -125,7 +125,7 @@ with at least one such cell out of the split's terrains in that tier:
 ## How it was made
 
 - recipe `{r.name}` (`recipe.toml`, SHA-256 `{r.hash}`), root seed {r.seed}
-{dem_line}{body_line}- {r.splits.train} train / {r.splits.val} val / {r.splits.test} test terrains,
+{src_lines}{body_line}- {r.splits.train} train / {r.splits.val} val / {r.splits.test} test terrains,
   {r.descent.per_terrain} descent(s) each, frames at altitudes (m): {alts}
 - sun elevation {r.sun.elevation_deg[0]:g}-{r.sun.elevation_deg[1]:g} deg,
   azimuth {r.sun.azimuth_deg[0]:g}-{r.sun.azimuth_deg[1]:g} deg; safety grid
@@ -162,6 +162,15 @@ Read it with `landsafe.datasets.open(DIR)`, check it with
 `landsafe dataset check DIR`, export per-cell labels with
 `landsafe dataset table DIR --out cells.parquet`.
 """
+
+
+def _overrides_line(r: Recipe) -> str:
+    """The card's bullet of the ``--set`` overrides the recipe was loaded with (or none)."""
+    if not r.overrides:
+        return ""
+    given = ", ".join(f"`{o}`" for o in r.overrides)
+    return (f"- built with the overrides {given} (`--set`); `recipe.toml` is the recipe with "
+            "them applied, so the rebuild below needs none\n")
 
 
 def _terrain_source(r: Recipe, body_text: str) -> str:

@@ -59,12 +59,12 @@ import copy
 import hashlib
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from landsafe.render.descent import DescentSpec
 from landsafe.render.sensors import SensorRig
@@ -79,6 +79,13 @@ from landsafe.terrain.config import (
     load_toml,
     to_mapping,
     validate,
+)
+from landsafe.terrain.overrides import (
+    Override,
+    apply_overrides,
+    check_key,
+    parse_override,
+    validate_overridden,
 )
 from landsafe.terrain.tables import tier_of_altitude
 
@@ -106,6 +113,7 @@ __all__ = [
     "recipe_dem",
     "read_dem_window",
     "with_body_defaults",
+    "recipe_overrides",
 ]
 
 #: Split names, in the order terrains are numbered.
@@ -303,6 +311,9 @@ class Recipe:
     rig: dict = field(default_factory=dict)
     lander: dict = field(default_factory=dict)
     grid: GridRecipe = field(default_factory=GridRecipe)
+    #: The ``--set key=value`` overrides this recipe was loaded with, as given (not part
+    #: of the recipe's mapping or hash: the overridden values are; the card lists these).
+    overrides: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self):
         validate(self)
@@ -477,7 +488,8 @@ def shipped_recipes() -> dict[str, Path]:
     return {Path(p.name).stem: Path(str(p)) for p in folder.iterdir() if p.name.endswith(".toml")}
 
 
-def load_recipe(source: str | Path, *, seed: int | None = None) -> Recipe:
+def load_recipe(source: str | Path, *, seed: int | None = None,
+                overrides: Sequence[str] = (), check_deep: bool = True) -> Recipe:
     """Load a recipe from a path or a shipped recipe name, fully validated.
 
     Parameters
@@ -486,6 +498,12 @@ def load_recipe(source: str | Path, *, seed: int | None = None) -> Recipe:
         A ``.toml`` path, or the name of a shipped recipe (``small``, ``paper``, ``landing``).
     seed : int, optional
         Override the recipe's root seed.
+    overrides : sequence of str
+        ``KEY=VALUE`` overrides (``--set``), applied after ``seed``, in order
+        (:func:`recipe_overrides`); recorded in :attr:`Recipe.overrides`.
+    check_deep : bool
+        Also check the pass-through tables (:func:`check_recipe`); a reader of an
+        already built dataset skips that (it needs no renderer or DEM reader).
     """
     shipped = shipped_recipes()
     path = Path(source)
@@ -499,10 +517,53 @@ def load_recipe(source: str | Path, *, seed: int | None = None) -> Recipe:
     if seed is not None:
         data = {**data, "seed": int(seed)}
     data = _resolve_dem_path(data, path.parent)
+    if overrides:
+        return recipe_overrides(data, overrides, where=str(path), check_deep=check_deep)
     try:
-        return recipe_from_mapping(data)
+        return recipe_from_mapping(data, check_deep=check_deep)
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
+
+
+# -- overrides (--set key=value) --------------------------------------------------
+
+def _override_tables(data: dict) -> dict:
+    """The recipe's plain-table fields and the classes that consume them: a ``--set``
+    key below one is checked against that class's fields."""
+    terrain = data.get("terrain") if isinstance(data.get("terrain"), dict) else {}
+    spec_class = DEMDetailSpec if terrain.get("dem") else TerrainSpec
+    return {"rig": SensorRig, "lander": LanderSpec, "terrain.spec": spec_class,
+            "terrain.vary": spec_class, "descent.params": DescentSpec}
+
+
+#: Tables whose keys are dotted keys themselves (``"rocks.abundance" = [lo, hi]``).
+_FLAT_TABLES = ("terrain.vary",)
+
+
+def recipe_overrides(data: dict, overrides: Sequence[str], *, where: str = "recipe",
+                     check_deep: bool = True) -> Recipe:
+    """The recipe of the parsed TOML ``data`` with ``KEY=VALUE`` overrides applied.
+
+    Each override is parsed (:func:`landsafe.terrain.overrides.parse_override`: a
+    dotted key, a TOML value), its key checked against the recipe's schema (the
+    recipe tables and the classes that consume the pass-through tables), and the
+    overridden mapping validated by :func:`recipe_from_mapping` like a file. A
+    relative ``terrain.dem`` given with ``--set`` is relative to the working folder.
+    Errors name the override (``--set rig.camera.shap=[1,2]: unknown key ...``).
+    """
+    parsed: list[Override] = [parse_override(t) for t in overrides]
+    dem = apply_overrides(data, [o for o in parsed if o.path[:2] == ("terrain", "dem")])
+    tables = _override_tables(dem)
+    for o in parsed:
+        check_key(o, Recipe, tables=tables, flat=_FLAT_TABLES)
+
+    def build(mapping: dict) -> Recipe:
+        return recipe_from_mapping(_resolve_dem_path(mapping, Path.cwd()),
+                                   check_deep=check_deep)
+
+    recipe = validate_overridden(data, parsed, build, where=where, flat=_FLAT_TABLES)
+    recipe.overrides = tuple(o.text for o in parsed)
+    return recipe
 
 
 def _resolve_dem_path(data: dict, base: Path) -> dict:
