@@ -100,4 +100,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="build/bench.json", help="JSON file to write")
     p.add_argument("--only", default="",
                    help="comma-separated stages: terrain,render,fusion,datasets")
-    p.set_defaults(func=_cmd)
+    p.set_defaults(func=_cmd, needs_extra="all")

@@ -1,4 +1,8 @@
-"""``landsafe dataset``: build, check, inspect and export datasets."""
+"""``landsafe dataset``: build, check, inspect and export datasets.
+
+The work is imported inside each command: ``info``, ``check`` and ``table`` run on
+the base install (no renderer), ``build`` needs the ``render`` extra.
+"""
 
 from __future__ import annotations
 
@@ -7,20 +11,32 @@ import json
 import sys
 from pathlib import Path
 
-from landsafe.datasets.build import build
-from landsafe.datasets.check import check_dataset
-from landsafe.datasets.reader import open_dataset
-from landsafe.datasets.recipe import load_recipe
-from landsafe.datasets.renderer import DEFAULT_RENDERER
-from landsafe.datasets.table import write_cell_table
 from landsafe.terrain.argtypes import non_negative_int, positive_int
-from landsafe.terrain.fileio import atomic_write_text
 
-__all__ = ["register"]
+__all__ = ["register", "add_set_argument"]
+
+
+def add_set_argument(p: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable): the recipe overrides of a command that reads one."""
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE",
+                   help="override a recipe key (repeatable): a dotted key into the recipe's "
+                   "tables and a TOML value, e.g. --set rig.camera.shape=[256,256] "
+                   "--set splits.train=4; validated like the file, recorded in the card")
 
 
 def _build(args) -> int:
-    recipe = load_recipe(args.recipe, seed=args.seed)
+    from landsafe.datasets.build import build
+    from landsafe.datasets.extras import require
+    from landsafe.datasets.recipe import load_recipe
+    from landsafe.datasets.renderer import DEFAULT_RENDERER
+    from landsafe.terrain.fileio import atomic_write_text
+
+    recipe = load_recipe(args.recipe, seed=args.seed, overrides=args.overrides)
+    if (args.renderer or DEFAULT_RENDERER) == DEFAULT_RENDERER:
+        require("render", "dataset build")  # before any work, not in every worker
+    if args.scheduler:
+        require("cluster", "dataset build --scheduler")
     out = Path(args.out) if args.out else Path("build") / "datasets" / recipe.name
     report = build(recipe, out, workers=args.workers, scheduler=args.scheduler,
                    renderer=args.renderer or DEFAULT_RENDERER, shard_size=args.shard_size,
@@ -31,6 +47,8 @@ def _build(args) -> int:
 
 
 def _check(args) -> int:
+    from landsafe.datasets.check import check_dataset
+
     report = check_dataset(args.dir, progress=not args.quiet)
     for p in report.problems:
         print(p)
@@ -43,12 +61,16 @@ def _check(args) -> int:
 
 
 def _table(args) -> int:
+    from landsafe.datasets.table import write_cell_table
+
     n = write_cell_table(args.dir, args.out)
     print(f"wrote {args.out}: {n} cells")
     return 0
 
 
 def _info(args) -> int:
+    from landsafe.datasets.reader import open_dataset
+
     ds = open_dataset(args.dir)
     counts = ds.counts()
     info = {
@@ -82,6 +104,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="tcp://HOST:PORT of a Dask scheduler: render there instead")
     b.add_argument("--seed", type=non_negative_int, default=None,
                    help="override the recipe's root seed")
+    add_set_argument(b)
     b.add_argument("--shard-size", type=positive_int, default=8, help="frames per task (default 8)")
     b.add_argument("--recycle", type=positive_int, default=16,
                    help="shards a local worker renders before it is replaced (default 16)")
@@ -89,7 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="module:Class of the per-sample renderer (default: Mitsuba)")
     b.add_argument("--report", default=None, help="write the build summary as JSON here")
     b.add_argument("--quiet", action="store_true", help="no progress bar or summary")
-    b.set_defaults(func=_build)
+    b.set_defaults(func=_build, needs_extra="render")
 
     c = dsub.add_parser("check", help="verify every sample against the manifest",
                         description="Exit 1 and name each bad file if anything is wrong; "

@@ -147,4 +147,4 @@ def register(sub) -> None:
                    help=f"safety-grid cells per side (default {GridRecipe().cells})")
     f.add_argument("--vertex-budget", type=positive_int, default=DEFAULT_VERTEX_BUDGET,
                    help=f"mesh vertex budget (default {DEFAULT_VERTEX_BUDGET})")
-    f.set_defaults(func=_cmd_frame)
+    f.set_defaults(func=_cmd_frame, needs_extra="render")

@@ -15,6 +15,10 @@
 * ``landsafe land DATASET_OR_RECIPE --landings N --out DIR``: Monte Carlo landings
   guided by each engine and fusion against the baselines, closed-loop checks,
   landing.json, figures and a report.
+
+The work is imported inside each command, so registering them imports none of the
+experiment's dependencies (they are the ``fusion`` extra; ``land`` of a recipe needs
+``render``).
 """
 
 from __future__ import annotations
@@ -22,17 +26,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from landsafe.datasets.evaluation.assess import assess_sample
-from landsafe.datasets.evaluation.evaluate import evaluate
-from landsafe.datasets.evaluation.report import format_table, load_metrics, write_report
-from landsafe.datasets.evaluation.train import train
-from landsafe.fusion.names import FEATURE_SETS, FORMS
+from landsafe.datasets.dataset_cli import add_set_argument
+from landsafe.fusion.names import FEATURE_SETS, FORMS, SCORES
 from landsafe.terrain.argtypes import non_negative_int, positive_int
 
 __all__ = ["register"]
 
 
 def _cmd_train(args) -> int:
+    from landsafe.datasets.evaluation.train import train
+
     summary = train(args.dataset, args.out, feature_sets=args.feature_sets,
                     max_cells=args.max_cells, seed=args.seed, form=args.form,
                     progress=not args.quiet)
@@ -43,6 +46,8 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
+    from landsafe.datasets.evaluation.evaluate import evaluate
+
     res = evaluate(args.dataset, args.model, args.out, faults=not args.no_faults,
                    figures=not args.no_figures, split=args.split, progress=not args.quiet,
                    seed=args.seed, n_boot=args.bootstrap)
@@ -53,6 +58,8 @@ def _cmd_evaluate(args) -> int:
 
 
 def _cmd_report(args) -> int:
+    from landsafe.datasets.evaluation.report import format_table, load_metrics, write_report
+
     metrics = load_metrics(args.results)
     res = write_report(args.results, metrics=metrics)
     if args.print_table:
@@ -69,22 +76,27 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_assess(args) -> int:
+    from landsafe.datasets.evaluation.assess import assess_sample
+
     for line in assess_sample(args.sample, args.model, top=args.top)["lines"]:
         print(line)
     return 0
 
 
 def _cmd_land(args) -> int:
-    from landsafe.datasets.evaluation.land import land, summary_lines
+    from landsafe.datasets.evaluation.land import is_dataset, land, summary_lines
     from landsafe.datasets.evaluation.landing import LandingPolicy
+    from landsafe.datasets.extras import require
 
+    if not is_dataset(args.source):
+        require("render", "land RECIPE")  # the recipe is built first
     policy = LandingPolicy(nav_sigma_m=args.nav_sigma, dispersion_sigma_m=args.dispersion,
                            margin_k=args.margin_k, tolerance=args.tolerance)
     res = land(args.source, args.out, model=args.model, scores=args.engine,
                landings=args.landings, split=args.split, policy=policy,
                closed_loop_descents=args.closed_loop, closed_loop_scores=args.closed_loop_engine,
                workers=args.workers, seed=args.seed, figures=not args.no_figures,
-               progress=not args.quiet)
+               progress=not args.quiet, overrides=args.overrides)
     for line in summary_lines(res["summary"]):
         print(line)
     print(f"wrote {res['written']['json']}")
@@ -122,7 +134,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "Table 7-8 certainty, as in the paper; the paper feature set only, the others "
                    "keep the veto form)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_train)
+    p.set_defaults(func=_cmd_train, needs_extra="fusion")
 
     p = sub.add_parser("evaluate", help="score every engine and fusion on the test split",
                        description="Run the onboard pipeline on every test frame and write "
@@ -139,7 +151,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="seed of the bootstrap and the sensor degradation noise")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_evaluate)
+    p.set_defaults(func=_cmd_evaluate, needs_extra="fusion")
 
     p = sub.add_parser("report", help="write the HTML and Markdown report of an evaluation",
                        description="Write RESULTS/report.html (figures embedded) and "
@@ -152,7 +164,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--labels", default="pose", choices=("pose", "terrain"),
                    help="label set of the printed table: pose-consistent (default) or "
                    "terrain-fixed")
-    p.set_defaults(func=_cmd_report)
+    p.set_defaults(func=_cmd_report, needs_extra="fusion")
 
     p = sub.add_parser("assess", help="run the onboard pipeline on one sample",
                        description="Assess one frame: per-engine safety-map summaries and the "
@@ -160,9 +172,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("sample", help="sample folder (one frame of a dataset)")
     p.add_argument("--model", required=True, help="model JSON from landsafe train")
     p.add_argument("--top", type=positive_int, default=3, help="how many safest cells to list")
-    p.set_defaults(func=_cmd_assess)
+    p.set_defaults(func=_cmd_assess, needs_extra="fusion")
 
-    from landsafe.datasets.evaluation.landing import LANDING_SCORES
+    # the scores a landing can be guided by: every onboard score (equal to
+    # landsafe.datasets.evaluation.landing.LANDING_SCORES, not imported here: it needs scipy)
+    scores = SCORES
 
     p = sub.add_parser("land", help="Monte Carlo landings guided by each engine and fusion",
                        description="Fly the test descents through the onboard chain: a map "
@@ -172,18 +186,19 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "each engine and fusion with no avoidance, a random reachable site and "
                        "the true map. A recipe is built into OUT/dataset and trained first.")
     p.add_argument("source", help="dataset folder, or a recipe (shipped name or TOML file)")
+    add_set_argument(p)
     p.add_argument("--out", required=True, help="results folder (landing.json, figures, report)")
     p.add_argument("--model", default=None,
                    help="model JSON (default: OUT/model.json, trained when missing)")
-    p.add_argument("--engine", nargs="+", choices=LANDING_SCORES, default=None, metavar="SCORE",
-                   help="guiding scores (default: all of " + ", ".join(LANDING_SCORES) + ")")
+    p.add_argument("--engine", nargs="+", choices=scores, default=None, metavar="SCORE",
+                   help="guiding scores (default: all of " + ", ".join(scores) + ")")
     p.add_argument("--landings", type=positive_int, default=1000,
                    help="landings in all (spread evenly over the descents; default 1000)")
     p.add_argument("--split", default="test", choices=("train", "val", "test"))
     p.add_argument("--closed-loop", type=non_negative_int, default=0, metavar="K",
                    help="also fly the first K descents closed loop (rendered after every "
                    "divert) and compare with the Monte Carlo (default 0)")
-    p.add_argument("--closed-loop-engine", nargs="+", choices=LANDING_SCORES, default=["veto"],
+    p.add_argument("--closed-loop-engine", nargs="+", choices=scores, default=["veto"],
                    metavar="SCORE", help="guiding scores of the closed-loop runs (default veto)")
     p.add_argument("--nav-sigma", type=_non_negative_float, default=None, metavar="M",
                    help="per-axis navigation error at touchdown, m (default: the descent "
@@ -202,4 +217,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the draws")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_land)
+    p.set_defaults(func=_cmd_land, needs_extra="fusion")

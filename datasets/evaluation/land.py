@@ -18,19 +18,26 @@ from landsafe.datasets.evaluation.landing import (
 from landsafe.datasets.evaluation.landing_report import write_landing
 from landsafe.terrain.config import ConfigError
 
-__all__ = ["land", "summary_lines"]
+__all__ = ["is_dataset", "land", "summary_lines"]
+
+
+def is_dataset(source) -> bool:
+    """Whether ``source`` is a dataset folder (else ``land`` reads it as a recipe)."""
+    src = Path(str(source))
+    return (src / "manifest.jsonl").is_file() or (src / "recipe.toml").is_file()
 
 
 def land(source, out_dir, *, model=None, scores: Sequence[str] | None = None,
          landings: int = 1000, split: str = "test", policy: LandingPolicy | None = None,
          closed_loop_descents: int = 0, closed_loop_scores: Sequence[str] = ("veto",),
          workers: int = 2, seed: int = 0, figures: bool = True,
-         progress: bool = True) -> dict:
+         progress: bool = True, overrides: Sequence[str] = ()) -> dict:
     """``landsafe land``: Monte Carlo landings (and closed-loop checks) on a dataset.
 
     ``source`` is a dataset folder, or a recipe (shipped name or TOML path): the
-    dataset is then built into ``OUT/dataset`` (resumable) and, without ``model``,
-    the model trained into ``OUT/model.json``.
+    dataset is then built into ``OUT/dataset`` (resumable), with the recipe's
+    ``overrides`` (``--set KEY=VALUE``) applied, and, without ``model``, the model
+    trained into ``OUT/model.json``.
     """
     out_dir = Path(out_dir)
     guiding = tuple(scores or LANDING_SCORES)
@@ -38,14 +45,16 @@ def land(source, out_dir, *, model=None, scores: Sequence[str] | None = None,
     if closed_loop_descents and bad:
         raise ConfigError(f"--closed-loop-engine {bad[0]!r}: expected one of the guiding "
                           f"scores of this run ({', '.join(guiding)})")
-    src = Path(str(source))
-    if (src / "manifest.jsonl").is_file() or (src / "recipe.toml").is_file():
-        dataset = src
+    if is_dataset(source):
+        if overrides:
+            raise ConfigError(f"--set {overrides[0]}: {source} is a dataset folder; "
+                              "overrides apply to a recipe (build the dataset with them)")
+        dataset = Path(str(source))
     else:
         from landsafe.datasets.build import build
         from landsafe.datasets.recipe import load_recipe
 
-        recipe = load_recipe(str(source))
+        recipe = load_recipe(str(source), overrides=overrides)
         dataset = out_dir / "dataset"
         report = build(recipe, dataset, workers=workers, show_progress=progress)
         if report.failed:
