@@ -46,6 +46,9 @@ toolkit's defaults (Mars) and records no body.
 checked on load: unknown keys, negative counts, ranges with lo > hi, frame
 altitudes above the trajectory top, and the pass-through tables against the
 terrain and render dataclasses that consume them (:func:`check_recipe`).
+``load_recipe(..., overrides=["rig.camera.shape=[256,256]"])`` (the command line's
+``--set KEY=VALUE``) applies dotted-key overrides to the file's tables before that
+validation (:func:`recipe_overrides`, :mod:`landsafe.terrain.overrides`).
 
 This module also turns a recipe into those components' configurations
 (:func:`sensor_rig`, :func:`lander_spec`, :func:`descent_params`,
