@@ -179,3 +179,45 @@ def test_land_takes_overrides_for_a_recipe_only(tmp_path):
     assert res.returncode == 2 and res.stderr.startswith(
         "landsafe: error: --set grid.cells=0: grid.cells = 0: expected a number"), res.stderr
     assert not (tmp_path / "o").exists()
+
+
+REAL = """
+name = "tiny-real"
+seed = 3
+[splits]
+train = 1
+val = 0
+test = 0
+[terrain.spec]
+extent_m = 3000.0
+[descent]
+altitudes_m = [300.0]
+[rig.camera]
+shape = [64, 64]
+[grid]
+cells = 4
+"""
+
+
+def test_a_rig_override_reaches_the_mitsuba_render(tmp_path, capsys):
+    """One tier-3 frame rendered for real: the overridden camera and lidar shapes (rows != cols)
+    are the shapes of the written images and of the meta's sensor record."""
+    import OpenEXR
+
+    recipe = write_recipe(tmp_path, REAL)
+    out = tmp_path / "real"
+    rc = main(["dataset", "build", str(recipe), "--set", "rig.camera.shape=[40,48]",
+               "--set", "rig.lidar.shape=[12,10]", "--workers", "0", "--quiet",
+               "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    (line,) = (out / "manifest.jsonl").read_text().splitlines()
+    sample = out / json.loads(line)["path"]
+    for stem, channel, shape in (("camera", "camera.Y", (40, 48)),
+                                 ("lidar", "lidar.range", (12, 10))):
+        with OpenEXR.File(str(sample / f"{stem}.exr"), separate_channels=True) as f:
+            assert f.parts[0].channels[channel].pixels.shape == shape
+    meta = json.loads((sample / "meta.json").read_text())
+    assert meta["onboard"]["sensors"]["camera"]["shape"] == [40, 48]
+    assert meta["onboard"]["sensors"]["lidar"]["shape"] == [12, 10]
+    assert meta["recipe_hash"] == load_recipe(out / "recipe.toml").hash \
+        != load_recipe(recipe).hash
