@@ -43,7 +43,8 @@ def _check(args) -> int:
 
 
 def _table(args) -> int:
-    n = write_cell_table(args.dir, args.out)
+    n = write_cell_table(args.dir, args.out, features=not args.no_features,
+                         show_progress=not args.quiet)
     print(f"wrote {args.out}: {n} cells")
     return 0
 
@@ -98,9 +99,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=_check)
 
-    t = dsub.add_parser("table", help="export the per-cell label table (parquet or npz)")
-    t.add_argument("dir")
-    t.add_argument("--out", required=True, help="output .parquet or .npz file")
+    t = dsub.add_parser("table", help="export the per-cell table (parquet, csv or npz)",
+                        description="One row per safety cell of every sample: the labels of "
+                        "both label sets (masks and continuous truths), the onboard observed "
+                        "flags and the onboard features of both feature sets (feat_<set>_<name>),"
+                        " with units, recipe hash and schema version as file metadata.")
+    t.add_argument("dir", help="dataset folder")
+    t.add_argument("--out", required=True,
+                   help="output .parquet, .csv (metadata in <file>.csv.json) or .npz file")
+    t.add_argument("--no-features", action="store_true",
+                   help="leave out the feat_* columns (the slow part: ~0.1-0.5 s per frame)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_table)
 
     i = dsub.add_parser("info", help="counts per split and tier, recipe and seed")

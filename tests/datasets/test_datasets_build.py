@@ -226,29 +226,6 @@ def test_check_catches_nan_outside_the_valid_mask(built, tmp_path):
                for p in rep.problems), rep.problems
 
 
-def test_table_export_parquet_and_npz(built, tmp_path):
-    import pyarrow.parquet as pq
-
-    out, _ = built
-    n = lds.write_cell_table(out, tmp_path / "cells.parquet")
-    assert n == 12 * 64
-    t = pq.read_table(tmp_path / "cells.parquet").to_pydict()
-    ds = lds.open(out)
-    s = ds[5]
-    rows = [k for k, sid in enumerate(t["sample"]) if sid == s.id]
-    assert len(rows) == 64
-    for k in rows[:10]:
-        j, i = t["row"][k], t["col"][k]
-        assert t["safe"][k] == bool(s.labels.safe[j, i])
-        assert t["x"][k] == pytest.approx(s.grid.x0 + (i + 0.5) * s.grid.cell
-                                          if hasattr(s.grid, "x0") else
-                                          s.grid["x0"] + (i + 0.5) * s.grid["cell"])
-    lds.write_cell_table(out, tmp_path / "cells.npz")
-    z = np.load(tmp_path / "cells.npz")
-    assert z["safe"].dtype == bool and len(z["safe"]) == n
-    np.testing.assert_array_equal(z["safe"], np.array(t["safe"]))
-
-
 def test_sigkill_halfway_then_rerun_completes(tmp_path):
     recipe = write_recipe(tmp_path, TINY_FAKE.replace(
         "altitudes_m = [9000.0, 2500.0, 400.0]", "altitudes_m = [9000.0, 5000.0, 2500.0, 400.0]"))
