@@ -17,6 +17,7 @@ and the runner of every stage's benchmarks (:mod:`landsafe.datasets.bench`).
 
 from landsafe.datasets.build import BuildReport, build
 from landsafe.datasets.check import CheckReport, check_dataset
+from landsafe.datasets.export import export_webdataset
 from landsafe.datasets.plan import SampleTask, plan_samples
 from landsafe.datasets.reader import CellLabels, Dataset, OnboardObservation, Sample, TorchView
 from landsafe.datasets.reader import open_dataset as open  # noqa: A001
@@ -44,4 +45,5 @@ __all__ = [
     "CheckReport",
     "cell_table",
     "write_cell_table",
+    "export_webdataset",
 ]

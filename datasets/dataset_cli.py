@@ -49,6 +49,17 @@ def _table(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    from landsafe.datasets.export import export_webdataset
+
+    index = export_webdataset(args.dir, args.out, shard_size=args.shard_size, split=args.split,
+                              truth=args.truth, show_progress=not args.quiet)
+    shards = sum(len(sp["shards"]) for sp in index["splits"].values())
+    print(f"wrote {args.out}: {index['samples']} samples in {shards} shard(s), "
+          f"index {Path(args.out) / 'shards.json'}")
+    return 0
+
+
 def _info(args) -> int:
     ds = open_dataset(args.dir)
     counts = ds.counts()
@@ -65,7 +76,7 @@ def _info(args) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``landsafe dataset {build,check,table,info}``."""
+    """Add ``landsafe dataset {build,check,table,export,info}``."""
     p = sub.add_parser("dataset", help="build, check and export labelled descent datasets",
                        description=__doc__)
     dsub = p.add_subparsers(dest="dataset_command", metavar="ACTION")
@@ -111,6 +122,23 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="leave out the feat_* columns (the slow part: ~0.1-0.5 s per frame)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_table)
+
+    e = dsub.add_parser("export", help="export as streaming shards (WebDataset tars)",
+                        description="Write the dataset as WebDataset tar shards "
+                        "<recipe>-<split>-NNNNNN.tar plus an index shards.json, readable by "
+                        "the webdataset library and by Hugging Face datasets "
+                        "(load_dataset('webdataset', data_files=...)).")
+    e.add_argument("dir", help="dataset folder")
+    e.add_argument("--format", choices=("webdataset",), default="webdataset",
+                   help="shard format (default webdataset)")
+    e.add_argument("--out", required=True, help="folder for the shards and shards.json")
+    e.add_argument("--shard-size", type=positive_int, default=64,
+                   help="samples per shard (default 64)")
+    e.add_argument("--split", default=None, help="export only this split (default: all)")
+    e.add_argument("--truth", action="store_true",
+                   help="add the truth arrays (true XYZ, true range, hazard masks)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(func=_export)
 
     i = dsub.add_parser("info", help="counts per split and tier, recipe and seed")
     i.add_argument("dir")
