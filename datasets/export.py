@@ -56,13 +56,18 @@ import re
 import struct
 import tarfile
 import zlib
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from landsafe.datasets.conventions import CONVENTIONS, SCHEMA_VERSION
-from landsafe.datasets.fields import dataset_specs, recipe_identity, sample_fields, units_of
+from landsafe.datasets.fields import (
+    dataset_specs,
+    landsafe_version,
+    recipe_identity,
+    sample_fields,
+    units_of,
+)
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import Dataset, open_dataset
 from landsafe.terrain.config import LandsafeError
@@ -76,13 +81,6 @@ _SPLITS = ("train", "val", "test")
 INDEX = "shards.json"
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
 _PNG_CHANNELS = {0: 1, 2: 3, 4: 2, 6: 4}  # colour type -> samples per pixel
-
-
-def landsafe_version() -> str:
-    try:
-        return metadata.version("landsafe")
-    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
-        return "unknown"
 
 
 def shard_name(prefix: str, split: str, index: int) -> str:
@@ -233,6 +231,7 @@ def export_webdataset(dataset: Dataset | str | Path, out: str | Path, *, shard_s
     previous = out / INDEX
     old = json.loads(previous.read_text("utf-8")) if previous.is_file() else None
     out.mkdir(parents=True, exist_ok=True)
+    previous.unlink(missing_ok=True)  # an interrupted export leaves no index to trust
 
     index_splits: dict = {}
     with progress_bar(show_progress) as bar:

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from importlib import metadata
 
 import numpy as np
 
@@ -42,8 +43,8 @@ from landsafe.datasets.conventions import UNITS
 from landsafe.datasets.layers import LABEL_STEMS, SENSOR_LAYERS
 
 __all__ = ["FieldSpec", "field_name", "sample_specs", "dataset_specs", "sample_fields",
-           "fill_value", "units_of", "recipe_identity", "ONBOARD_FIELDS", "LABEL_UNITS",
-           "FEATURE_UNITS"]
+           "fill_value", "units_of", "recipe_identity", "landsafe_version", "ONBOARD_FIELDS",
+           "LABEL_UNITS", "FEATURE_UNITS"]
 
 #: The onboard pose fields, (name, shape), float64.
 ONBOARD_FIELDS = (("nav_pose", (4, 4)), ("sun_direction", (3,)))
@@ -232,3 +233,11 @@ def recipe_identity(dataset) -> tuple[str, str]:
             return str(m["recipe"]), str(m["recipe_hash"])
         break
     return dataset.recipe.name, dataset.recipe.hash
+
+
+def landsafe_version() -> str:
+    """The installed landsafe distribution's version (``unknown`` from a bare checkout)."""
+    try:
+        return metadata.version("landsafe")
+    except metadata.PackageNotFoundError:  # pragma: no cover
+        return "unknown"

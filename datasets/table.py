@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from landsafe.datasets.conventions import CONVENTIONS, SCHEMA_VERSION
-from landsafe.datasets.fields import recipe_identity, units_of
+from landsafe.datasets.fields import landsafe_version, recipe_identity, units_of
 from landsafe.datasets.layers import LABEL_MASKS
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import Dataset, open_dataset
@@ -200,8 +200,6 @@ def cell_table(dataset: Dataset | str | Path, *, features: bool = True,
 
 def table_metadata(dataset: Dataset | str | Path, columns, *, features: bool) -> dict:
     """The table's metadata (module docstring): plain JSON-ready values."""
-    from landsafe.datasets.export import landsafe_version
-
     ds = open_dataset(dataset) if not isinstance(dataset, Dataset) else dataset
     name, digest = recipe_identity(ds)
     units = {c: _ID_UNITS.get(c) or units_of(c) for c in columns}
