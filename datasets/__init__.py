@@ -41,6 +41,7 @@ _EXPORTS = {
     "CheckReport": "landsafe.datasets.check",
     "cell_table": "landsafe.datasets.table",
     "write_cell_table": "landsafe.datasets.table",
+    "export_webdataset": "landsafe.datasets.export",
 }
 lazy_namespace(__name__, _EXPORTS, rename={"open": "open_dataset"})
 
@@ -64,4 +65,5 @@ __all__ = [
     "CheckReport",
     "cell_table",
     "write_cell_table",
+    "export_webdataset",
 ]

@@ -174,13 +174,17 @@ def test_a_reader_only_virtualenv_reads_a_dataset_without_mitsuba(reader_venv, t
     check = cli("dataset", "check", tiny_dataset, "--quiet")
     assert check.returncode == 0 and "12 samples, all sound" in check.stdout, check.stderr
     table = cli("dataset", "table", tiny_dataset, "--out", tmp_path / "cells.parquet")
+    assert table.returncode == 2 and table.stderr == (  # observed flags: the onboard extraction
+        "landsafe: error: dataset table needs the fusion extra: pip install 'landsafe[fusion]'\n")
+    table = cli("dataset", "table", tiny_dataset, "--labels-only",
+                "--out", tmp_path / "cells.parquet")
     assert table.returncode == 0, table.stderr
     import pyarrow.parquet as pq
 
     from landsafe.datasets.table import cell_table
     got = pq.read_table(tmp_path / "cells.parquet").to_pydict()
-    want = cell_table(tiny_dataset)
-    assert set(got) == set(want)
+    want = cell_table(tiny_dataset, features=False, observed=False)
+    assert set(got) == set(want) and "observed" not in got
     assert all(list(want[k]) == got[k] for k in ("sample", "row", "col", "safe", "rock"))
 
     version = cli("--version")
