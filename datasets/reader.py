@@ -14,9 +14,12 @@ truth is in ``sample.truth``, ``sample.labels`` (pose-consistent),
 ``sample.labels_terrain`` (terrain-fixed) and ``sample.meta["truth"]``.
 
 PyTorch: a :class:`Dataset` is map-style (``len`` and integer indexing);
-``ds.torch_view()`` returns one whose items are plain dicts of numpy arrays
-and scalars (``Sample.as_dict``), which ``torch.utils.data.DataLoader``'s
-default collate turns into batched tensors. Nothing here imports torch.
+``ds.torch_view(truth=..., sensors=..., transform=...)`` returns a
+:class:`TorchView` whose items are plain dicts of numpy arrays and scalars
+with the same keys, shapes and dtypes for every sample (inactive sensors
+NaN-filled; the key table is in :class:`TorchView`), which
+``torch.utils.data.DataLoader``'s default collate turns into batched tensors
+across tiers. Nothing here imports torch.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from landsafe.datasets.layers import SENSOR_LAYERS, decode_layer, join_truth
+from landsafe.datasets.items import ItemTemplate, TorchView
+from landsafe.datasets.layers import LABEL_STEMS, SENSOR_LAYERS, decode_layer, join_truth
 from landsafe.render.observation import OnboardObservation
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.exr import read_exr
@@ -170,49 +174,26 @@ class Sample:
         """What the onboard chain reads for this frame; nothing true is in it."""
         return OnboardInputs(self.observation, self.observation.meta, self.grid, self.lander)
 
-    def as_dict(self, *, truth: bool = False) -> dict:
+    def as_dict(self, *, truth: bool = False, sensors=None, labels=LABEL_STEMS,
+                template: ItemTemplate | None = None) -> dict:
         """Plain dict of numpy arrays and scalars (for a DataLoader's default collate).
 
-        Keys: ``camera``, ``camera_counts`` (int32, zeros if absent),
-        ``lidar_range``, ``lidar_intensity``, ``radar_range``, ``valid_<sensor>``
-        masks, ``labels_<name>`` (and ``labels_terrain_<name>``) arrays, ``tier``,
-        ``altitude``, ``nav_pose``
-        (4, 4), ``sun_direction`` (3,), ``grid`` (x0, y0, cell) and ``index``;
-        with ``truth=True`` also ``truth_<group>_<key>`` arrays.
+        The keys are those of :class:`TorchView` (its docstring has the table):
+        ``id``, ``tier``, ``altitude``, ``time``, ``nav_pose``, ``angular_rate``,
+        ``sun_direction``, ``grid``, ``active_<sensor>``; the sensor arrays
+        (``camera``, ``camera_counts`` int32, ``lidar_range``, ``lidar_intensity``,
+        ``radar_range``, ``radar_window_start``, ``radar_waveform``) and
+        ``valid_<sensor>`` masks of every sensor of the rig, NaN / False / 0
+        where the sensor is inactive; ``labels_<name>`` and
+        ``labels_terrain_<name>``; with ``truth=True`` the ``truth_*`` arrays,
+        ``truth_pose`` and ``truth_altitude``.
+
+        Alone (``template=None``) a sample knows only its own truth files, so
+        its truth keys are those of its active sensors; ``Dataset.torch_view``
+        passes the dataset's :class:`ItemTemplate`, which has every sensor's.
         """
-        o = self.observation
-        out: dict = {
-            "camera": o.camera, "lidar_range": o.lidar_range,
-            "lidar_intensity": o.lidar_intensity, "radar_range": o.radar_range,
-            "camera_counts": (o.camera_counts.astype(np.int32) if o.camera_counts is not None
-                              else np.zeros(o.camera.shape, np.int32)),
-        }
-        for stem in ("camera", "lidar", "radar"):
-            if stem in self.meta["layers"]:
-                out[f"valid_{stem}"] = self.layer(stem)[f"{stem}.valid"]
-        for k, v in self.labels.as_dict().items():
-            out[f"labels_{k}"] = v
-        if "labels_terrain" in self.meta["layers"]:
-            for k, v in self.labels_terrain.as_dict().items():
-                out[f"labels_terrain_{k}"] = v
-        m = o.meta
-        out["tier"] = self.tier
-        out["altitude"] = float(m.get("altitude", np.nan))
-        out["nav_pose"] = np.asarray(m.get("nav_pose", np.eye(4)), dtype=np.float64)
-        sun = m.get("sun", {})
-        out["sun_direction"] = np.asarray(sun.get("direction", [np.nan] * 3), dtype=np.float64)
-        g = self.meta["grid"]
-        out["grid"] = np.array([g["x0"], g["y0"], g["cell"]], dtype=np.float64)
-        out["id"] = self.id
-        if truth:
-            def walk(d, prefix):
-                for k, v in d.items():
-                    if isinstance(v, dict):
-                        walk(v, f"{prefix}{k}_")
-                    elif isinstance(v, np.ndarray):
-                        out[f"truth_{prefix}{k}"] = v
-            walk(self.truth, "")
-        return out
+        template = template or ItemTemplate.from_samples([self])
+        return template.item(self, template.select(truth=truth, sensors=sensors, labels=labels))
 
 
 class Dataset:
@@ -221,12 +202,24 @@ class Dataset:
     def __init__(self, root: str | Path, records: list[dict] | None = None):
         self.root = Path(root)
         if records is None:
-            manifest = self.root / "manifest.jsonl"
-            if not manifest.exists():
-                raise LandsafeError(f"{self.root}: not a dataset (no manifest.jsonl)")
-            records = [json.loads(line) for line in manifest.read_text("utf-8").splitlines()
-                       if line.strip()]
+            records = self._manifest()
+            self.__dict__["_all_records"] = records
         self.records = records
+
+    def _manifest(self) -> list[dict]:
+        manifest = self.root / "manifest.jsonl"
+        if not manifest.exists():
+            raise LandsafeError(f"{self.root}: not a dataset (no manifest.jsonl)")
+        return [json.loads(line) for line in manifest.read_text("utf-8").splitlines()
+                if line.strip()]
+
+    def _view(self, records: list[dict]) -> Dataset:
+        """A filtered view sharing this dataset's manifest and item template."""
+        view = Dataset(self.root, records)
+        for k in ("_all_records", "item_template"):
+            if k in self.__dict__:
+                view.__dict__[k] = self.__dict__[k]
+        return view
 
     def __repr__(self) -> str:
         return f"Dataset({str(self.root)!r}, {len(self)} samples)"
@@ -236,7 +229,7 @@ class Dataset:
 
     def __getitem__(self, i):
         if isinstance(i, slice):
-            return Dataset(self.root, self.records[i])
+            return self._view(self.records[i])
         return Sample(self.root, self.records[int(i)])
 
     def __iter__(self) -> Iterator[Sample]:
@@ -245,7 +238,7 @@ class Dataset:
 
     def where(self, predicate: Callable[[dict], bool]) -> Dataset:
         """Samples whose manifest record satisfies ``predicate``."""
-        return Dataset(self.root, [r for r in self.records if predicate(r)])
+        return self._view([r for r in self.records if predicate(r)])
 
     def split(self, name: str) -> Dataset:
         """Samples of split ``name`` (``train``, ``val``, ``test``)."""
@@ -276,23 +269,58 @@ class Dataset:
         """The hazard catalogue of a terrain (``terrains/<id>/catalogue.json``)."""
         return json.loads((self.root / "terrains" / terrain_id / "catalogue.json").read_text())
 
-    def torch_view(self, *, truth: bool = False) -> TorchView:
-        """Map-style view whose items are ``Sample.as_dict()`` (for a PyTorch DataLoader)."""
-        return TorchView(self, truth=truth)
+    @cached_property
+    def item_template(self) -> ItemTemplate:
+        """The keys, shapes and dtypes of every item of this dataset (cached).
 
+        Derived from the whole dataset's manifest, not this view's, so every
+        view of one dataset has the same keys: from the first sample of each
+        tier and, for a sensor active in none of them, the first sample where
+        it is active (``meta.json`` only; no image is read).
+        """
+        records = self.__dict__.get("_all_records")
+        if records is None:
+            records = self.__dict__["_all_records"] = self._manifest()
+        chosen, tiers = [], set()
+        for r in records:
+            if int(r["tier"]) not in tiers:
+                tiers.add(int(r["tier"]))
+                chosen.append(Sample(self.root, r))
+        seen = {s for x in chosen for s in (x.meta.get("onboard") or {}).get("active", ())}
+        rig = {s for x in chosen for s in (x.meta.get("onboard") or {}).get("sensors", {})}
+        for r in records:
+            if rig <= seen:
+                break
+            s = Sample(self.root, r)
+            if set(s.meta["onboard"].get("active", ())) - seen:
+                chosen.append(s)
+                seen |= set(s.meta["onboard"]["active"])
+        return ItemTemplate.from_samples(chosen)
 
-class TorchView:
-    """``len`` + ``__getitem__`` returning plain dicts of numpy arrays (no torch import)."""
+    def torch_view(self, *, truth: bool = False, sensors=None, labels=LABEL_STEMS,
+                   transform=None) -> TorchView:
+        """Map-style view for ``torch.utils.data.DataLoader``: one item layout for every sample.
 
-    def __init__(self, dataset: Dataset, *, truth: bool = False):
-        self.dataset = dataset
-        self.truth = truth
+        Parameters
+        ----------
+        truth : bool
+            Add the ``truth_*`` arrays of every sensor of the rig (NaN / False
+            where a sensor is inactive), ``truth_pose`` and ``truth_altitude``.
+        sensors : sequence of str, optional
+            Only these sensors' keys (default: every sensor of the rig);
+            an unknown name is an error.
+        labels : sequence of str
+            Label sets to include: ``"labels"`` (pose-consistent) and/or
+            ``"labels_terrain"`` (terrain-fixed); ``()`` for none.
+        transform : callable, optional
+            ``transform(item) -> item``, applied last (must pickle for
+            ``num_workers > 0``).
 
-    def __len__(self) -> int:
-        return len(self.dataset)
-
-    def __getitem__(self, i: int) -> dict:
-        return self.dataset[i].as_dict(truth=self.truth)
+        The keys are tabulated in :class:`TorchView`; ``view.spec`` gives
+        each one's shape and dtype.
+        """
+        return TorchView(self, self.item_template, truth=truth, sensors=sensors, labels=labels,
+                         transform=transform)
 
 
 def open_dataset(root: str | Path) -> Dataset:
