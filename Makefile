@@ -13,7 +13,7 @@ DATASET := $(OUT)/datasets/$(RECIPE)
 MODEL   := $(OUT)/models/$(RECIPE).json
 RESULTS := $(OUT)/results/$(RECIPE)
 
-.PHONY: all setup dataset train evaluate report preview bench land test lint clean
+.PHONY: all setup dataset train evaluate report preview bench land test test-ml lint clean
 
 all: report
 	@$(BIN)/landsafe report $(RESULTS) --print-table
@@ -60,6 +60,17 @@ lint: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# PyTorch for the DataLoader tests (tests/ml, skipped by `make test` without torch).
+# A plain `torch` from the default index is the CUDA build (~5 GB of nvidia-* wheels);
+# 2.13.0 resolves to this machine's CPU wheel (torch-2.13.0+cpu, ~190 MB). Elsewhere pick
+# the CPU index, e.g. TORCH=torch TORCH_PIP_ARGS='--index-url https://download.pytorch.org/whl/cpu'.
+TORCH ?= torch==2.13.0
+TORCH_PIP_ARGS ?=
+test-ml: $(STAMP)
+	$(BIN)/python -m pip install --quiet '$(TORCH)' $(TORCH_PIP_ARGS)
+	$(BIN)/python -m pip install --quiet -e '.[ml]'
+	$(BIN)/python -m pytest -q tests/ml
 
 clean:
 	rm -rf $(OUT)
