@@ -26,6 +26,7 @@ BENCH_MODULES = (
     "landsafe.fusion.bench",
     "landsafe.fusion.features_bench",
     "landsafe.datasets.dataset_bench",
+    "landsafe.datasets.loader_bench",
     "landsafe.datasets.evaluation.landing_bench",
 )
 

@@ -171,3 +171,15 @@ def test_a_sample_with_an_unknown_channel_is_named(mixed, tmp_path):
     view[0]
     with pytest.raises(LandsafeError, match=r"lidar\.exr has channels lidar\.extra"):
         view[3]
+
+
+def test_the_loader_bench_runs_without_torch(mixed, monkeypatch):
+    from landsafe.datasets.loader_bench import loader_throughput
+
+    monkeypatch.setitem(sys.modules, "torch", None)  # `import torch` raises ImportError
+    res = loader_throughput(mixed, repeats=1)
+    assert res["torch"] == "torch not installed"
+    assert res["samples"] == 4 and res["tiers"] == {"1": 1, "2": 1, "3": 2}
+    assert res["numpy_sps"] > 0 and res["numpy_truth_sps"] > 0
+    assert not any(k.startswith("dataloader") for k in res)
+    json.dumps(res)  # what `landsafe bench` writes
