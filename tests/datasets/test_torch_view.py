@@ -8,6 +8,7 @@ stacks every key with numpy, as the default collate does with tensors.
 
 import json
 import shutil
+import subprocess
 import sys
 
 import numpy as np
@@ -56,7 +57,14 @@ def test_every_item_has_the_same_keys_shapes_and_dtypes_across_tiers(mixed):
         assert all(isinstance(v, (np.ndarray, bool, int, float, str)) for v in it.values())
         assert isinstance(it["id"], str)
     assert view.spec == {k: v for k, v in layouts[0].items()}
-    assert "torch" not in sys.modules
+
+
+def test_reading_through_the_view_never_imports_torch(mixed):
+    code = ("import sys, landsafe.datasets as lds; v = lds.open(sys.argv[1]).torch_view("
+            "truth=True); [v[i] for i in range(len(v))]; print('torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(mixed)], capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_numpy_collate_fills_exactly_the_inactive_sensors(mixed):

@@ -7,21 +7,19 @@ installs the ``[ml]`` extra and runs it.
 
 import numpy as np
 import pytest
+from _torch_view_helpers import SENSORS, build_mixed
 
-torch = pytest.importorskip("torch")
-
-from _torch_view_helpers import SENSORS, build_mixed  # noqa: E402
-from torch.utils.data import DataLoader  # noqa: E402
-
-import landsafe.datasets as lds  # noqa: E402
-
-TORCH_DTYPE = {np.dtype(np.float32): torch.float32, np.dtype(np.float64): torch.float64,
-               np.dtype(np.int32): torch.int32, np.dtype(np.int64): torch.int64,
-               np.dtype(bool): torch.bool}
+import landsafe.datasets as lds
 
 
 @pytest.fixture(scope="module")
-def mixed(tmp_path_factory):
+def torch():
+    # imported here, not at collection: the other tests check that reading never imports torch
+    return pytest.importorskip("torch")
+
+
+@pytest.fixture(scope="module")
+def mixed(torch, tmp_path_factory):
     return build_mixed(tmp_path_factory.mktemp("ml") / "ds", terrains=2)  # 8 frames, tiers 1-3
 
 
@@ -33,7 +31,12 @@ def nan_to_zero(item):
     return out
 
 
-def test_a_shuffled_batch_of_mixed_tiers_with_truth_collates(mixed):
+def test_a_shuffled_batch_of_mixed_tiers_with_truth_collates(torch, mixed):
+    from torch.utils.data import DataLoader
+
+    torch_dtype = {np.dtype(np.float32): torch.float32, np.dtype(np.float64): torch.float64,
+                   np.dtype(np.int32): torch.int32, np.dtype(np.int64): torch.int64,
+                   np.dtype(bool): torch.bool}
     view = lds.open(mixed).torch_view(truth=True)
     assert len(view) == 8
     index = {view[i]["id"]: i for i in range(len(view))}
@@ -47,7 +50,7 @@ def test_a_shuffled_batch_of_mixed_tiers_with_truth_collates(mixed):
             t = batch[k]
             assert isinstance(t, torch.Tensor), k
             assert tuple(t.shape) == (4, *shape), k
-            assert t.dtype == TORCH_DTYPE[np.dtype(dtype)], k
+            assert t.dtype == torch_dtype[np.dtype(dtype)], k
         tiers_in_a_batch.append(set(batch["tier"].tolist()))
         for row, sid in enumerate(batch["id"]):
             item = view[index[sid]]
@@ -63,7 +66,9 @@ def test_a_shuffled_batch_of_mixed_tiers_with_truth_collates(mixed):
     assert set().union(*tiers_in_a_batch) == {1, 2, 3}
 
 
-def test_selection_and_a_transform_run_in_the_workers(mixed):
+def test_selection_and_a_transform_run_in_the_workers(torch, mixed):
+    from torch.utils.data import DataLoader
+
     view = lds.open(mixed).torch_view(sensors=("camera", "radar"), labels=("labels",),
                                       transform=nan_to_zero)
     batches = list(DataLoader(view, batch_size=4, num_workers=2))
