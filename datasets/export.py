@@ -16,11 +16,13 @@ A sample is the tar members ``<sample id>.<field>.<ext>`` (ids such as
 order, every sample with the same members:
 
 ``<field>.npy``
-    The arrays of :mod:`landsafe.datasets.fields` (``camera.npy``,
-    ``lidar_range.npy``, ``labels_safe.npy``, ``radar_waveform.npy``,
+    The array keys of the dataset's PyTorch view (``Dataset.torch_view``, one
+    definition of the fixed item layout: ``camera.npy``, ``lidar_range.npy``,
+    ``labels_safe.npy``, ``radar_waveform.npy``, ``nav_pose.npy``,
     ``truth_*.npy`` with ``truth=True``), NumPy ``.npy`` (no pickle); what a
     sample lacks is filled (NaN, 0, False) so that every sample has every field
-    in the same dtype and shape.
+    in the same dtype and shape. The view's scalars (tier, altitude, ...) are
+    in the record.
 ``json``
     The sample record: ``sample``, ``split``, ``tier``, ``terrain``,
     ``descent``, ``frame``, ``altitude_m``, ``time_s``, ``active`` (the sensors
@@ -61,13 +63,7 @@ from pathlib import Path
 import numpy as np
 
 from landsafe.datasets.conventions import CONVENTIONS, SCHEMA_VERSION
-from landsafe.datasets.fields import (
-    dataset_specs,
-    landsafe_version,
-    recipe_identity,
-    sample_fields,
-    units_of,
-)
+from landsafe.datasets.fields import landsafe_version, recipe_identity, units_of
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import Dataset, open_dataset
 from landsafe.terrain.config import LandsafeError
@@ -143,14 +139,15 @@ def _record(sample, recipe_hash: str) -> dict:
     })
 
 
-def _members(sample, specs, pngs, recipe_hash) -> list[tuple[str, bytes]]:
+def _members(sample, item, pngs, recipe_hash) -> list[tuple[str, bytes]]:
     key = sample.id
     if "." in key or "/" in key:
         raise LandsafeError(f"sample id {key!r}: a WebDataset key cannot hold '.' or '/'")
     out = [(f"{key}.json", json.dumps(_record(sample, recipe_hash), sort_keys=True).encode()),
            (f"{key}.meta.txt", (sample.path / "meta.json").read_bytes())]
-    for name, a in sample_fields(sample, specs).items():
-        out.append((f"{key}.{name}.npy", _npy(a)))
+    for name, a in item.items():
+        if isinstance(a, np.ndarray) and a.ndim:  # scalars are in the record
+            out.append((f"{key}.{name}.npy", _npy(a)))
     for name, placeholder in pngs.items():
         p = sample.path / name
         out.append((f"{key}.{name}", p.read_bytes() if p.is_file() else placeholder))
@@ -226,7 +223,8 @@ def export_webdataset(dataset: Dataset | str | Path, out: str | Path, *, shard_s
     if not re.fullmatch(r"[A-Za-z0-9_-]+", prefix):
         raise LandsafeError(f"shard prefix {prefix!r}: expected letters, digits, '-' or '_'")
     chosen = ds.where(lambda r: r["split"] in splits)
-    specs = dataset_specs((s.meta for s in chosen), truth=truth)
+    view = chosen.torch_view(truth=truth)  # one fixed layout: the PyTorch view's
+    arrays = {f.key: f for f in view.fields if f.shape}
     pngs = _png_fields(chosen)
     previous = out / INDEX
     old = json.loads(previous.read_text("utf-8")) if previous.is_file() else None
@@ -245,7 +243,8 @@ def export_webdataset(dataset: Dataset | str | Path, out: str | Path, *, shard_s
                 with atomic_path(out / name, suffix=".tmp") as tmp:
                     with tarfile.open(tmp, "w", format=tarfile.USTAR_FORMAT) as tar:
                         for s in chunk:
-                            for member, data in _members(s, specs, pngs, recipe_hash):
+                            item = view.template.item(s, view.fields)
+                            for member, data in _members(s, item, pngs, recipe_hash):
                                 _add(tar, member, data)
                             bar.advance(task)
                     digest = _sha256(tmp)
@@ -253,8 +252,8 @@ def export_webdataset(dataset: Dataset | str | Path, out: str | Path, *, shard_s
                                "samples": [r["sample"] for r in chunk.records]})
             index_splits[sp] = {"count": len(part), "shards": shards}
 
-    fields = {n: {**s.to_dict(), "units": units_of(n)}
-              for n, s in specs.items()}
+    fields = {n: {"dtype": str(f.dtype), "shape": list(f.shape), "group": f.group,
+                  "sensor": f.sensor, "units": units_of(n)} for n, f in arrays.items()}
     for n in pngs:
         fields[n] = {"dtype": "png", "group": "image", "units": "DN (the image's counts)"}
     fields["json"] = {"dtype": "json", "group": "record", "units": None}

@@ -67,6 +67,16 @@ def shards(with_png, tmp_path_factory):
 
 
 def expected(sample, name, spec):
+    """``_expected``, unsigned integers widened to the signed type the index declares (the
+    PyTorch view's rule: torch has no uint16 / uint32), values unchanged."""
+    want = np.asarray(_expected(sample, name, spec))
+    dt = np.dtype(spec["dtype"])
+    if want.dtype.kind == "u" and dt.kind == "i" and dt.itemsize > want.dtype.itemsize:
+        return want.astype(dt)
+    return want
+
+
+def _expected(sample, name, spec):
     """The array the reader gives for field ``name`` (a fill where the sample lacks it)."""
     o = sample.observation
     if name in _ATTRS:  # a channel the sensor file lacks (counts of an inactive camera): 0 / NaN
@@ -85,6 +95,13 @@ def expected(sample, name, spec):
         return np.asarray(o.meta["nav_pose"], np.float64)
     if name == "sun_direction":
         return np.asarray(o.meta["sun"]["direction"], np.float64)
+    if name == "angular_rate":
+        return np.asarray(o.meta["angular_rate"], np.float64)
+    if name == "grid":
+        g = sample.meta["grid"]
+        return np.array([g["x0"], g["y0"], g["cell"]], np.float64)
+    if name == "truth_pose":
+        return np.asarray(sample.meta["truth"]["pose"], np.float64)
     assert name.startswith("truth_"), name
     t, rest = sample.truth, name[len("truth_"):]
     if rest.startswith("hazards_"):
@@ -132,7 +149,8 @@ def test_index_lists_every_sample_and_describes_the_files(shards, with_png):
     f = index["fields"]
     radar = first["onboard"]["sensors"]["radar"]
     assert f["radar_waveform"]["shape"] == [*radar["shape"], radar["n_bins"]]
-    assert f["camera"] == {"dtype": "float32", "shape": [64, 64], "group": "sensor",
+    assert f["camera"] == {"dtype": "float32", "shape": [64, 64], "group": "onboard",
+                           "sensor": "camera",
                            "units": CONVENTIONS["units"]["camera.Y"]}
     assert f["labels_slope_deg"]["units"].startswith("deg")
     assert f["camera.png"]["dtype"] == "png"
