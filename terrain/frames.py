@@ -24,7 +24,9 @@ import numpy as np
 __all__ = [
     "NADIR",
     "SLANT_MIN_DEG",
+    "boresight_depth",
     "focal_length_px",
+    "intrinsics_matrix",
     "nadir_pose",
     "observed_ground_points",
     "pixel_directions",
@@ -38,6 +40,33 @@ __all__ = [
 def focal_length_px(width: int, fov_deg: float) -> float:
     """Pinhole focal length in pixels for a horizontal field of view."""
     return 0.5 * width / np.tan(0.5 * np.radians(fov_deg))
+
+
+def intrinsics_matrix(shape: tuple[int, int], fov_deg: float) -> np.ndarray:
+    """The 3x3 pinhole intrinsics ``K`` of a sensor image, pixel units, float64.
+
+    ``K = [[f, 0, cols/2], [0, f, rows/2], [0, 0, 1]]`` with ``f =``
+    :func:`focal_length_px` ``(cols, fov_deg)``: ``K @ d / d_z`` maps a
+    sensor-frame direction ``d`` to continuous pixel coordinates ``(u, v)``
+    (``u`` along the columns) in which pixel ``(r, c)`` spans ``[c, c+1) x
+    [r, r+1)``, so its centre is ``(c + 0.5, r + 0.5)`` (the rays of
+    :func:`pixel_directions`). No distortion.
+    """
+    rows, cols = (int(s) for s in shape)
+    f = focal_length_px(cols, fov_deg)
+    return np.array([[f, 0.0, 0.5 * cols], [0.0, f, 0.5 * rows], [0.0, 0.0, 1.0]])
+
+
+def boresight_depth(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """z-depth of world ``points`` (..., 3): distance along the sensor's boresight, m.
+
+    ``(p - origin) . z_axis`` with the origin and the +z axis (third column) of
+    the world-from-sensor ``pose``; float64, NaN where a point is NaN (no hit).
+    Range (along the ray) is ``depth / cos(angle off the boresight)``.
+    """
+    pose = np.asarray(pose, dtype=float)
+    rel = np.asarray(points, dtype=float) - pose[:3, 3]
+    return rel @ pose[:3, 2]
 
 
 def pixel_directions(shape: tuple[int, int], fov_deg: float) -> np.ndarray:
