@@ -33,6 +33,8 @@ default would be meaningless; see the dataclasses for defaults and ranges)::
     [lander]                         # landsafe.terrain.LanderSpec fields
     [grid]
     cells = 32                       # safety-grid cells per side (frame_grid)
+    [output]
+    z_depth = false                  # also store z-depth beside range in truth_<sensor>.exr
 
 ``body`` (``"mars"`` or ``"moon"``, :mod:`landsafe.terrain.bodies`) sets defaults
 that the recipe's own keys override: ``[sun] elevation_deg``, the camera's
@@ -89,6 +91,7 @@ __all__ = [
     "DescentRecipe",
     "SunRecipe",
     "GridRecipe",
+    "OutputRecipe",
     "SPLITS",
     "shipped_recipes",
     "load_recipe",
@@ -289,6 +292,18 @@ class GridRecipe:
 
 
 @dataclass
+class OutputRecipe:
+    """Optional layers of each sample (all off by default: the default layout)."""
+
+    #: Store ``depth`` (z along the sensor's boresight, m; NaN where no hit) beside
+    #: ``true_range`` in every ``truth_<sensor>.exr``.
+    z_depth: bool = False
+
+    def __post_init__(self):
+        validate(self, _path="output")
+
+
+@dataclass
 class Recipe:
     """A whole dataset recipe. Build one with :func:`load_recipe`."""
 
@@ -303,6 +318,7 @@ class Recipe:
     rig: dict = field(default_factory=dict)
     lander: dict = field(default_factory=dict)
     grid: GridRecipe = field(default_factory=GridRecipe)
+    output: OutputRecipe = field(default_factory=OutputRecipe)
 
     def __post_init__(self):
         validate(self)
@@ -312,12 +328,14 @@ class Recipe:
 
     # -- derived --------------------------------------------------------------
     def to_mapping(self) -> dict:
-        """Plain nested dict (TOML/JSON-able); no ``body`` key when none is set and no
-        ``terrain.dem*`` keys without a DEM (the recipes that use neither keep their
-        canonical text and hash)."""
+        """Plain nested dict (TOML/JSON-able); no ``body`` key when none is set, no
+        ``terrain.dem*`` keys without a DEM and no ``[output]`` table at its defaults
+        (the recipes that use none of them keep their canonical text and hash)."""
         d = to_mapping(self)
         if d["body"] is None:
             del d["body"]
+        if d["output"] == to_mapping(OutputRecipe()):
+            del d["output"]
         if not d["terrain"]["dem"]:
             d["terrain"] = {k: v for k, v in d["terrain"].items() if not k.startswith("dem")}
         return d

@@ -8,9 +8,10 @@
 
 The folder is a dataset sample (:func:`landsafe.datasets.renderer.render_sample`,
 written by :func:`landsafe.datasets.writer.write_sample`): the sensor EXRs,
-truth and label EXRs (``labels.exr``, ``labels_terrain.exr``), ``meta.json``
-with the layer schema, ``SHA256SUMS``, plus PNG previews (one per active
-sensor and ``preview.png``). ``landsafe assess`` and
+truth and label EXRs (``labels.exr``, ``labels_terrain.exr``), the camera's
+16-bit ``camera.png`` (counts), ``meta.json`` with the layer schema,
+``SHA256SUMS``, plus 8-bit PNG previews (``lidar.png``, ``radar.png`` of the
+active sensors and ``preview.png``). ``landsafe assess`` and
 ``landsafe.datasets.reader.open_sample`` read it. The command lives on the
 datasets floor because a sample is a datasets-floor thing; the renderer it
 drives is :mod:`landsafe.render`.
@@ -108,7 +109,7 @@ def _cmd_frame(args) -> int:
                                 noise=not args.no_noise, vertex_budget=args.vertex_budget,
                                 extra_meta={"body": args.body,
                                             "command": "landsafe render frame"},
-                                previews=preview_pngs)
+                                previews=preview_pngs, z_depth=args.z_depth)
     for p in write_sample(out, data):
         print(p)
     return 0
@@ -141,6 +142,9 @@ def register(sub) -> None:
                    help="degrees clockwise from north (default 135)")
     f.add_argument("--noise-seed", type=non_negative_int, default=0, help="sensor noise seed")
     f.add_argument("--no-noise", action="store_true", help="noise-free sensors")
+    f.add_argument("--z-depth", action="store_true",
+                   help="also store z-depth (m along the boresight) beside the true range in "
+                   "each truth_<sensor>.exr")
     f.add_argument("--camera-size", type=non_negative_int, default=0,
                    help="camera rows = cols (default 1024)")
     f.add_argument("--cells", type=positive_int, default=GridRecipe().cells,

@@ -19,11 +19,21 @@ The recipe's random draws (terrain spec, sun, target) are in
 
 from __future__ import annotations
 
+import copy
 import os
 
 import numpy as np
 
-from landsafe.datasets.layers import label_layers, layer_schema, observation_layers, truth_layers
+from landsafe.datasets.conventions import CONVENTIONS, SCHEMA_VERSION
+from landsafe.datasets.layers import (
+    image_files,
+    label_layers,
+    layer_schema,
+    observation_layers,
+    sensor_intrinsics,
+    truth_layers,
+    with_z_depth,
+)
 from landsafe.datasets.plan import SampleTask
 from landsafe.datasets.recipe import (
     Recipe,
@@ -95,8 +105,14 @@ def sample_identity(task: SampleTask, recipe: Recipe) -> dict:
 def assemble_sample(identity: dict, *, observation, labels, grid: dict,
                     extra_meta: dict, truth_meta: dict | None = None,
                     catalogue: dict | None = None, labels_terrain=None,
-                    files: dict[str, bytes] | None = None) -> SampleData:
+                    files: dict[str, bytes] | None = None, z_depth: bool = False) -> SampleData:
     """One sample in the on-disk schema.
+
+    ``meta.json`` states its schema and conventions: ``schema_version``
+    (:data:`~landsafe.datasets.conventions.SCHEMA_VERSION`), ``conventions``
+    (frames, pose, pixel centre, ``K``, units), ``intrinsics`` (each sensor's
+    3x3 ``K`` from its shape and field of view), ``poses`` (which keys hold the
+    4x4 world-from-sensor poses) and ``images`` (the 16-bit ``camera.png``).
 
     Parameters
     ----------
@@ -124,26 +140,46 @@ def assemble_sample(identity: dict, *, observation, labels, grid: dict,
         The terrain's hazard catalogue (or its JSON), written once per terrain.
     files : dict, optional
         Further files of the folder (name to bytes: previews), in ``SHA256SUMS``.
+    z_depth : bool
+        Also store ``depth`` (z along the boresight, m) beside ``true_range`` in
+        each ``truth_<sensor>.exr`` (:func:`~landsafe.datasets.layers.with_z_depth`).
     """
     layers = observation_layers(observation)
-    t_layers, t_sources, t_meta = truth_layers(getattr(observation, "truth", {}) or {})
+    truth = getattr(observation, "truth", {}) or {}
+    if z_depth:
+        truth = with_z_depth(dict(truth))
+    t_layers, t_sources, t_meta = truth_layers(truth)
     layers.update(t_layers)
     layers.update(label_layers(labels))
     if labels_terrain is not None:
         layers.update(label_layers(labels_terrain, "labels_terrain"))
     onboard = dict(observation.meta)
+    true_meta = {**t_meta, **(truth_meta or {})}
+    poses = {}
+    if "nav_pose" in onboard:
+        poses["onboard.nav_pose"] = ("navigation estimate of the 4x4 world-from-sensor pose "
+                                     "(onboard; the sensors are co-located and share it)")
+    if "pose" in true_meta:
+        poses["truth.pose"] = "true 4x4 world-from-sensor pose (rendered with; truth)"
     meta = {
         **identity,
+        "schema_version": SCHEMA_VERSION,
+        "conventions": copy.deepcopy(CONVENTIONS),
+        "intrinsics": sensor_intrinsics(onboard.get("sensors", {})),
+        "poses": poses,
         "tier": int(onboard.get("tier", identity["tier"])),
         "active": list(onboard.get("active", [])),
         "time_s": onboard.get("time"),
         "onboard": onboard,
-        "truth": {**t_meta, **(truth_meta or {})},
+        "truth": true_meta,
         "grid": grid,
         "layers": layer_schema(layers, t_sources),
         "summary": label_summary(labels),
         **extra_meta,
     }
+    images = image_files(layers, meta)
+    if images:
+        meta["images"] = images
     terrain_files = {}
     if isinstance(catalogue, bytes):
         terrain_files["catalogue.json"] = catalogue
@@ -156,7 +192,7 @@ def assemble_sample(identity: dict, *, observation, labels, grid: dict,
 def render_sample(identity: dict, terrain, frame, *, rig, sun, lander, cells: int, seed,
                   descent=None, noise: bool = True,
                   vertex_budget: int = DEFAULT_VERTEX_BUDGET, catalogue: dict | None = None,
-                  extra_meta: dict | None = None, previews=None):
+                  extra_meta: dict | None = None, previews=None, z_depth: bool = False):
     """Render one frame and assemble it as a sample: the one path from a frame to its files.
 
     Parameters
@@ -186,6 +222,8 @@ def render_sample(identity: dict, terrain, frame, *, rig, sun, lander, cells: in
         Further metadata (e.g. the planetary body).
     previews : callable, optional
         ``previews(observation) -> {name: bytes}``: further files of the folder.
+    z_depth : bool
+        Also store the z-depth of each sensor's true hits (see :func:`assemble_sample`).
 
     Returns
     -------
@@ -209,7 +247,7 @@ def render_sample(identity: dict, terrain, frame, *, rig, sun, lander, cells: in
     }
     data = assemble_sample(identity, observation=obs, labels=labels,
                            labels_terrain=labels_terrain, grid=grid.to_dict(),
-                           extra_meta=extra, catalogue=catalogue,
+                           extra_meta=extra, catalogue=catalogue, z_depth=z_depth,
                            files=previews(obs) if previews is not None else None)
     return obs, data
 
@@ -270,7 +308,8 @@ class MitsubaRenderer:
                                 rig=self.rig, sun=sun, lander=self.lander,
                                 cells=self.recipe.grid.cells,
                                 seed=task.stream("frame").sequence, descent=descent,
-                                catalogue=catalogue, extra_meta=recipe_meta(self.recipe))
+                                catalogue=catalogue, extra_meta=recipe_meta(self.recipe),
+                                z_depth=self.recipe.output.z_depth)
         return data
 
 

@@ -1,7 +1,9 @@
 """Encode a rendered sample into its files and commit them atomically.
 
 A sample folder holds one multi-channel EXR per layer group (``camera.exr``,
-``lidar.exr``, ``radar.exr``, ``truth_<sensor>.exr``, ``labels.exr``), a
+``lidar.exr``, ``radar.exr``, ``truth_<sensor>.exr``, ``labels.exr``), each
+with its self-describing header (:func:`landsafe.datasets.layers.layer_attributes`),
+the 16-bit ``camera.png`` where the camera is active (``meta["images"]``), a
 ``meta.json`` and a ``SHA256SUMS`` file in the format of ``sha256sum`` (so
 ``sha256sum -c SHA256SUMS`` verifies a sample by hand). The folder is written
 under ``<root>/.partial/`` and renamed into place only when complete, so a
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.datasets.layers import image_channels
+from landsafe.datasets.layers import encode_images, image_channels, layer_attributes
 from landsafe.datasets.plan import SampleTask
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.exr import write_exr
@@ -131,8 +133,10 @@ def encode_sample(data: SampleData) -> dict[str, bytes]:
     with tempfile.TemporaryDirectory(prefix="landsafe-sample-") as tmp:
         for stem, channels in sorted(image_channels(data.layers).items()):
             p = Path(tmp) / f"{stem}.exr"
-            write_exr(p, channels)
+            write_exr(p, channels,
+                      attributes=layer_attributes(stem, data.layers[stem], data.meta))
             files[p.name] = p.read_bytes()
+    files.update(encode_images(data.layers, data.meta))
     files["meta.json"] = dumps_json(data.meta).encode("utf-8")
     clash = sorted(set(data.files) & (set(files) | {SUMS}))
     if clash:

@@ -2,8 +2,11 @@
 
 ``preview_pngs(obs)`` gives the previews of an observation as PNG bytes::
 
-    camera.png, lidar.png, radar.png   one per active sensor (percentile stretch)
-    preview.png                        the three side by side, with the frame's numbers
+    lidar.png, radar.png   one per active range sensor (percentile stretch)
+    preview.png            the three sensors side by side, with the frame's numbers
+
+The camera has no 8-bit preview of its own: a sample's ``camera.png`` is its
+16-bit image (the counts, written by the datasets writer), which viewers show.
 
 A rendered frame is stored as a dataset sample (sensor, truth and label EXRs
 plus ``meta.json``): ``landsafe render frame`` writes it with
@@ -66,11 +69,10 @@ def preview_png(path, image, *, cmap=None, gamma=1.0, upscale=1) -> None:
 
 
 def preview_pngs(obs) -> dict[str, bytes]:
-    """PNG previews of an observation by file name (active sensors, then ``preview.png``)."""
+    """PNG previews of an observation by file name (active range sensors, then
+    ``preview.png``; the camera's image is the sample's 16-bit ``camera.png``)."""
     active = obs.meta["active"]
     out = {}
-    if "camera" in active:
-        out["camera.png"] = preview_png_bytes(obs.camera, gamma=1 / 2.2)
     if "lidar" in active:
         out["lidar.png"] = preview_png_bytes(obs.lidar_range, cmap="viridis_r", upscale=4)
     if "radar" in active:
