@@ -2,8 +2,14 @@
 
 For every manifest line: the sample folder exists; its ``SHA256SUMS`` has the
 manifest's checksum and every file matches it (none missing, none extra);
-``meta.json`` parses and names the sample; every EXR file has exactly the
-channels, shapes and dtypes recorded in ``meta.json["layers"]``; in each file
+``meta.json`` parses, names the sample and validates against the shipped JSON
+Schema (``landsafe/datasets/schemas/sample-meta.schema.json``, with the
+``jsonschema`` library; each failure names the sample, the JSON path and the
+message); every EXR file has exactly the channels and shapes recorded in
+``meta.json["layers"]``, stored as that schema version stores them (schema 2.0:
+HALF masks holding 0/1, FLOAT integers holding exact integers in the recorded
+dtype's range; before 2.0: UINT), and ``camera.png`` holds ``camera.counts``
+(``meta["images"]``); in each file
 with a validity channel, float channels hold NaN only where it is 0 (and the
 primary channel is NaN exactly there); float channels of files without one
 hold no NaN; labels (both sets) are on the ``(ny, nx)`` grid of the sample. Across the
@@ -16,15 +22,17 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from landsafe.datasets.writer import SUMS, sha256_file, verify_sample_dir
 from landsafe.terrain.config import LandsafeError
-from landsafe.terrain.exr import read_exr
+from landsafe.terrain.exr import read_exr, storage_dtype
+from landsafe.terrain.png import read_png16
 
-__all__ = ["CheckReport", "check_dataset", "check_sample"]
+__all__ = ["CheckReport", "check_dataset", "check_sample", "meta_schema_problems"]
 
 _REQUIRED = ("sample", "split", "terrain", "descent", "frame", "tier", "path", "sha256")
 _PRIMARY = {"camera": "camera.Y", "lidar": "lidar.range", "radar": "radar.range"}
@@ -44,7 +52,55 @@ class CheckReport:
         return not self.problems
 
 
-def _check_layer(folder: Path, stem: str, schema: dict) -> list[str]:
+@lru_cache(maxsize=1)
+def _validator():
+    import jsonschema
+
+    from landsafe.datasets.schema import shipped_schema_path
+
+    schema = json.loads(shipped_schema_path().read_text("utf-8"))
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def _json_path(parts) -> str:
+    out = "$"
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else f".{p}"
+    return out
+
+
+def meta_schema_problems(meta: dict) -> list[str]:
+    """``"<JSON path>: <message>"`` for each way ``meta`` breaks the shipped JSON Schema.
+
+    The validator is the ``jsonschema`` library's, on the shipped file
+    (:func:`landsafe.datasets.schema.shipped_schema_path`); [] when valid.
+    """
+    errors = sorted(_validator().iter_errors(meta), key=lambda e: (list(map(str, e.absolute_path)),
+                                                                  e.message))
+    return [f"{_json_path(e.absolute_path)}: {_short(e.message)}" for e in errors]
+
+
+def _short(message: str, limit: int = 160) -> str:
+    """A jsonschema message with a long instance cut in the middle (it starts with it)."""
+    if len(message) <= limit:
+        return message
+    return f"{message[:limit // 2 - 3]} ... {message[-(limit // 2 - 2):]}"
+
+
+def _stored_as(dtype: np.dtype, schema_2: bool | None) -> tuple[str, ...]:
+    """Dtypes a channel recorded as ``dtype`` may be read back as: schema 2.0's storage
+    (True), the earlier one (False: UINT for masks and integers) or either (None)."""
+    new = (storage_dtype(dtype).name,)
+    old = ("float32", "float16") if dtype.kind == "f" else ("uint32",)
+    if schema_2 is None:
+        return tuple(dict.fromkeys(new + old))
+    return new if schema_2 else old
+
+
+def _check_layer(folder: Path, stem: str, schema: dict, *,
+                 schema_2: bool | None = True) -> list[str]:
     path = folder / schema.get("file", f"{stem}.exr")
     try:
         raw = read_exr(path)
@@ -59,8 +115,18 @@ def _check_layer(folder: Path, stem: str, schema: dict) -> list[str]:
         if shape != list(want[c]["shape"]):
             problems.append(f"{path}: channel {c} has shape {shape}, expected {want[c]['shape']}")
         dt = np.dtype(want[c]["dtype"])
-        if (np.issubdtype(dt, np.floating)) != (raw[c].dtype.kind == "f"):
-            problems.append(f"{path}: channel {c} stored as {raw[c].dtype}, recorded {dt}")
+        a = raw[c]
+        allowed = _stored_as(dt, schema_2)
+        if a.dtype.name not in allowed:
+            problems.append(f"{path}: channel {c} stored as {a.dtype}, recorded {dt} "
+                            f"(expected storage {' or '.join(allowed)})")
+        elif dt.kind == "b" and not np.isin(a, (0, 1)).all():
+            problems.append(f"{path}: mask channel {c} holds values other than 0 and 1")
+        elif dt.kind in "iu" and a.size and (
+                not np.isfinite(a).all() or (a != np.round(a)).any()
+                or a.min() < np.iinfo(dt).min or a.max() > np.iinfo(dt).max):
+            problems.append(f"{path}: integer channel {c} holds values that are not {dt} "
+                            "integers")
     if problems:
         return problems
     valid_name = schema.get("valid")
@@ -68,8 +134,8 @@ def _check_layer(folder: Path, stem: str, schema: dict) -> list[str]:
     if valid_name and not np.isin(raw[valid_name], (0, 1)).all():
         problems.append(f"{path}: channel {valid_name} holds values other than 0 and 1")
     for c, a in sorted(raw.items()):
-        if a.dtype.kind != "f":
-            continue
+        if a.dtype.kind != "f" or np.dtype(want[c]["dtype"]).kind != "f":
+            continue  # masks and integers were checked above
         nan = np.isnan(a)
         if valid is None:
             if nan.any():
@@ -84,6 +150,27 @@ def _check_layer(folder: Path, stem: str, schema: dict) -> list[str]:
     primary = _PRIMARY.get(stem)
     if valid is not None and primary in raw and (np.isnan(raw[primary]) != ~valid).any():
         problems.append(f"{path}: {valid_name} differs from the finite pixels of {primary}")
+    return problems
+
+
+def _check_images(folder: Path, meta: dict) -> list[str]:
+    """``meta["images"]`` files hold their channel (``camera.png``: the counts, shifted)."""
+    problems = []
+    layers = meta.get("layers", {})
+    for name, rec in sorted((meta.get("images") or {}).items()):
+        path = folder / name
+        stem = rec["channel"].split(".", 1)[0]
+        try:
+            value, info = read_png16(path.read_bytes())
+            counts = read_exr(folder / layers[stem]["file"])[rec["channel"]]
+        except (OSError, ValueError, KeyError) as exc:
+            problems.append(f"{path}: unreadable ({exc})")
+            continue
+        if info["bits"] != rec["bit_depth"]:
+            problems.append(f"{path}: sBIT {info['bits']}, meta.json says {rec['bit_depth']}")
+        want = counts.astype(np.int64) << int(rec["shift"])
+        if value.shape != counts.shape or (value.astype(np.int64) != want).any():
+            problems.append(f"{path}: pixels differ from {rec['channel']} << {rec['shift']}")
     return problems
 
 
@@ -105,12 +192,34 @@ def check_sample(root: Path, line: dict) -> list[str]:
     if meta.get("sample") != line["sample"]:
         problems.append(f"{folder / 'meta.json'}: sample {meta.get('sample')!r}, manifest says "
                         f"{line['sample']!r}")
+    # no schema_version: an older sample (either storage is accepted) or a broken one
+    schema_2 = True if "schema_version" in meta else None
+    if not schema_2:  # one line, not one per key the older layout lacks
+        problems.append(f"{folder / 'meta.json'}: no schema_version (a sample from before "
+                        "schema 2.0; rebuild the dataset for self-describing files)")
+        invalid = False
+    else:
+        invalid = meta_schema_problems(meta)
+        problems += [f"{folder / 'meta.json'}: {p}" for p in invalid]
+    try:
+        problems += _check_files(folder, meta, schema_2)
+    except (KeyError, TypeError, AttributeError, ValueError) as exc:
+        if not invalid:
+            raise
+        problems.append(f"{folder}: files not checked against the invalid meta.json ({exc!r})")
+    return problems
+
+
+def _check_files(folder: Path, meta: dict, schema_2: bool | None) -> list[str]:
+    """The files of a sample against its ``meta.json``: layers, images, grid, sensor shapes."""
+    problems = []
     layers = meta.get("layers", {})
     for stem in ("labels",):
         if stem not in layers:
             problems.append(f"{folder}: no {stem} layer")
     for stem, schema in sorted(layers.items()):
-        problems += _check_layer(folder, stem, schema)
+        problems += _check_layer(folder, stem, schema, schema_2=schema_2)
+    problems += _check_images(folder, meta)
     grid = meta.get("grid", {})
     for stem in ("labels", "labels_terrain"):  # both label sets are on the sample's grid
         if stem not in layers:
