@@ -58,10 +58,14 @@ def test_build_writes_the_layout_and_checks_clean(built, tiny):
     # sha256sum -c format, as the standard tool reads it
     res = subprocess.run(["sha256sum", "-c", "SHA256SUMS"], cwd=sample, capture_output=True)
     assert res.returncode == 0, res.stdout
-    # standard OpenEXR readers get the channels by name
+    # standard OpenEXR readers get the channels by name; the mask is HALF 0/1, not UINT
     import OpenEXR
     with OpenEXR.File(str(sample / "lidar.exr"), separate_channels=True) as f:
-        assert set(f.parts[0].channels) == {"lidar.range", "lidar.intensity", "lidar.valid"}
+        chans = f.parts[0].channels
+        assert set(chans) == {"lidar.range", "lidar.intensity", "lidar.valid"}
+        valid = chans["lidar.valid"].pixels
+        assert valid.dtype == np.float16 and set(np.unique(valid)) <= {0.0, 1.0}
+        np.testing.assert_array_equal(valid == 1, np.isfinite(chans["lidar.range"].pixels))
     for t in {x["terrain"] for x in lines}:
         assert (out / "terrains" / t / "catalogue.json").exists()
     rep = lds.check_dataset(out)
