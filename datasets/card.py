@@ -152,9 +152,15 @@ Rebuild (byte-identical for the same recipe and seed):
   `labels.rock`, `labels.crater`, `labels.roughness`, `labels.assessable*`
   masks, the safe-area and per-cause fractions `labels.*_fraction`,
   `labels.fraction_se` and the worst values), `labels_terrain.exr` (the same
-  keys, terrain-fixed cells), `meta.json` (onboard meta under `onboard`; ground truth only
-  under `truth`; seeds, rig, lander, grid, channel schema under `layers`),
+  keys, terrain-fixed cells), `camera.png` (the camera's counts as a 16-bit
+  PNG, `DN = value >> (16 - bit_depth)`, sBIT = bit depth; where the camera is
+  active), `meta.json` (onboard meta under `onboard`; ground truth only under
+  `truth`; seeds, rig, lander, grid, channel schema under `layers`;
+  `schema_version`, `conventions`, `intrinsics`; valid against
+  `landsafe/datasets/schemas/sample-meta.schema.json`),
   `SHA256SUMS` (`sha256sum -c` format)
+- EXR masks are HALF 0/1 and counts FLOAT (exact), so any EXR reader reads them
+  as floats; each EXR header states its sample, sensor, units, K and pose
 - `terrains/<terrain>/catalogue.json`: the terrain's hazard catalogue
 - ranges in metres along the ray, NaN exactly where `*.valid` is 0
 
