@@ -12,7 +12,10 @@ Backends (:mod:`landsafe.datasets.build_workers`)
 ``scheduler="tcp://HOST:PORT"``
     A Dask distributed cluster; each task renders one shard and returns the
     sample files as bytes, which this process commits, so the workers need no
-    shared file system. Recycle Dask workers with ``dask worker --lifetime``.
+    shared file system. Each worker process renders on its share of its host's
+    cores, as a pool worker does (:mod:`~landsafe.datasets.build_workers`); the
+    dashboard link is printed when the build starts. Recycle Dask workers with
+    ``dask worker --lifetime``.
 
 Whatever the backend, a sample's files depend only on the recipe and its
 seeds, so every backend and worker count writes the same bytes.
@@ -79,6 +82,7 @@ class BuildReport:
     tiers: dict = field(default_factory=dict)
     splits: dict = field(default_factory=dict)
     backend: str = ""
+    dashboard: str = ""
 
     @property
     def frames_per_minute(self) -> float:
@@ -102,6 +106,7 @@ class BuildReport:
             "rendered": self.rendered, "failed": len(self.failed), "seconds": self.seconds,
             "frames_per_minute": self.frames_per_minute, "tiers": self.tiers,
             "splits": self.splits, "backend": self.backend,
+            **({"dashboard": self.dashboard} if self.dashboard else {}),
         }
 
 
@@ -235,7 +240,8 @@ def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, ou
         if not todo:
             return tracker
         if scheduler is not None:
-            run_dask(shards, recipe_map, renderer, out, tracker, scheduler=scheduler)
+            report.dashboard = run_dask(shards, recipe_map, renderer, out, tracker,
+                                        scheduler=scheduler) or ""
         elif workers <= 0:
             run_inline(shards, recipe_map, renderer, out, tracker)
         else:

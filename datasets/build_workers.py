@@ -7,14 +7,39 @@ Dask, returns their files as bytes for the client to commit). The runners
 per-sample result to the build's tracker (``tracker.add(result)``, see
 :mod:`landsafe.datasets.build`), which drives the progress bar and the
 failure rule.
+
+A Dask worker renders as a local pool worker does
+-------------------------------------------------
+Two things made the same shard slower in a ``dask worker`` than in a local
+pool process (measured on the 3 x 2-frame recipe of ``landsafe bench``):
+
+* drjit threads. A pool worker renders on ``cores // workers`` drjit threads
+  (:func:`render_threads`); a Dask worker process left drjit at one thread per
+  core, so ``--nworkers 2`` on 2 cores ran 4 render threads on 2 cores.
+* malloc. The Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536``
+  (``distributed.nanny.pre-spawn-environ``). Setting it switches off glibc's
+  adaptive mmap threshold, so every numpy temporary over 128 KiB is a fresh
+  ``mmap`` and is zero-faulted page by page: 8-10x the minor page faults of
+  the same render (about 1.0e6 against 1.2e5 for 6 frames) and ~1 s more
+  system time per 6 frames.
+
+Each Dask task therefore first calls :func:`_setup_dask_worker` (once per
+worker process and plan): it gives the process its share of its host's cores
+(a worker's threads over all worker threads on that host, from the
+scheduler's list when the build starts; ``LANDSAFE_RENDER_THREADS`` set in the
+worker's environment wins, as for the pool) and sets glibc's mmap and trim
+thresholds to the ceiling its adaptive rule reaches (32 and 64 MiB).
 """
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import multiprocessing as mp
 import os
+import platform
 import queue as queue_mod
+import sys
 import time
 import traceback
 from collections import Counter
@@ -33,11 +58,23 @@ from landsafe.datasets.writer import (
     sha256_bytes,
 )
 
-__all__ = ["render_shard", "run_inline", "run_pool", "run_dask"]
+__all__ = ["render_shard", "render_threads", "run_inline", "run_pool", "run_dask"]
 
 # -- worker side ----------------------------------------------------------------
 
-_STATE: dict = {"renderers": {}, "events": None, "parent": None}
+_STATE: dict = {"renderers": {}, "events": None, "parent": None, "dask_setup": None,
+                "user_threads": None}
+
+#: glibc's adaptive mmap threshold stops at 32 MiB on 64-bit (DEFAULT_MMAP_THRESHOLD_MAX);
+#: it then trims the heap top above twice that.
+_MMAP_THRESHOLD = 32 << 20
+_TRIM_THRESHOLD = 64 << 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters (malloc.h)
+
+
+def render_threads(processes: int, cpus: int | None = None) -> int:
+    """drjit threads of each of ``processes`` render processes sharing ``cpus`` cores."""
+    return max(1, (cpus or os.cpu_count() or 1) // max(1, processes))
 
 
 def _load_renderer_class(spec: str):
@@ -63,8 +100,51 @@ def _init_worker(events, threads: int) -> None:
     os.environ.setdefault("LANDSAFE_RENDER_THREADS", str(threads))
 
 
+def _set_render_threads(threads: int) -> None:
+    """Render on ``threads`` drjit threads unless the process's own environment says otherwise."""
+    if _STATE["user_threads"] is None:  # first call: remember what the user set, if anything
+        _STATE["user_threads"] = os.environ.get("LANDSAFE_RENDER_THREADS", "")
+    if _STATE["user_threads"]:
+        return
+    os.environ["LANDSAFE_RENDER_THREADS"] = str(threads)  # read by MitsubaRenderer()
+    dr = sys.modules.get("drjit")
+    if dr is not None:  # a renderer built by an earlier build in this process
+        dr.set_thread_count(threads)
+
+
+def _adaptive_malloc() -> bool:
+    """Undo the nanny's ``MALLOC_TRIM_THRESHOLD_`` (glibc only); True if it was undone."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+                    and libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD))
+    except (OSError, AttributeError):
+        return False
+
+
+def _setup_dask_worker(plan: dict) -> None:
+    """Make this Dask worker process render as a local pool worker does (see the module doc).
+
+    ``plan`` maps worker addresses to ``[threads of that worker, threads of all
+    workers on its host]``; a worker missing from it (joined later) counts as
+    alone on its host.
+    """
+    from distributed import get_worker
+
+    worker = get_worker()
+    key = (worker.address, tuple(sorted((a, tuple(v)) for a, v in plan.items())))
+    if _STATE["dask_setup"] == key:
+        return
+    mine, host_total = plan.get(worker.address) or (worker.state.nthreads, worker.state.nthreads)
+    _set_render_threads(max(1, (os.cpu_count() or 1) * int(mine) // max(1, int(host_total))))
+    _adaptive_malloc()
+    _STATE["dask_setup"] = key
+
+
 def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
-                 out: str | None) -> list[dict]:
+                 out: str | None, *, dask_plan: dict | None = None) -> list[dict]:
     """Render a shard of samples; the unit of work of every backend.
 
     Parameters
@@ -78,6 +158,9 @@ def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
     out : str or None
         Dataset root to commit samples into; ``None`` returns the files as
         bytes instead (Dask: the client commits them).
+    dask_plan : dict, optional
+        Set on Dask: each worker's share of its host's cores
+        (:func:`_setup_dask_worker`), applied before the first sample.
 
     Returns
     -------
@@ -86,6 +169,8 @@ def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
         ``line`` (manifest record; plus ``files`` / ``terrain_files`` bytes
         when ``out`` is None) or ``error`` with the sample's ``seeds``.
     """
+    if dask_plan is not None:
+        _setup_dask_worker(dask_plan)
     results = []
     for td in tasks:
         if _STATE["parent"] is not None and os.getppid() != _STATE["parent"]:
@@ -146,7 +231,7 @@ def run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recycl
     (CPython gh-115634). A shard whose worker died is retried once.
     """
     ctx = mp.get_context("spawn")
-    threads = max(1, (os.cpu_count() or 1) // workers)
+    threads = render_threads(workers)
     pending_shards = list(shards)
     per_generation = max(1, workers * recycle)
     attempts: Counter = Counter()
@@ -193,13 +278,47 @@ def run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recycl
         pending_shards = retry + pending_shards
 
 
-def run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler):
+def _dask_plan(client) -> dict[str, list[int]]:
+    """``{worker address: [its threads, all worker threads on its host]}`` now."""
+    workers = client.scheduler_info(n_workers=-1).get("workers", {})
+    per_host: Counter = Counter()
+    for w in workers.values():
+        per_host[w.get("host")] += int(w.get("nthreads", 1))
+    return {addr: [int(w.get("nthreads", 1)), per_host[w.get("host")]]
+            for addr, w in workers.items()}
+
+
+def _dashboard(client) -> tuple[str | None, bool]:
+    """The scheduler's dashboard link and whether it serves the dashboard (bokeh there)."""
+    try:
+        link = client.dashboard_link
+    except (KeyError, AttributeError, ValueError):
+        return None, False
+    if not link:
+        return None, False
+    try:  # the scheduler serves HTTP either way; the bokeh app (/status) only with bokeh there
+        live = client.run_on_scheduler(lambda dask_scheduler: bool(getattr(
+            getattr(dask_scheduler, "http_application", None), "applications", ())))
+    except Exception:  # noqa: BLE001 - cannot tell (e.g. the scheduler refuses pickled code)
+        live = True
+    return link, bool(live)
+
+
+def run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler) -> str | None:
+    """Render ``shards`` on a Dask cluster and commit them here; return the dashboard link."""
     from distributed import Client, as_completed
 
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler, timeout=30)
     try:
+        link, live = _dashboard(client)
+        if link and not tracker.progress.disable:
+            tracker.progress.console.print(
+                f"Dask dashboard: {link}" if live else
+                "Dask dashboard: none (the scheduler serves none; it needs bokeh where it "
+                "runs: pip install 'landsafe[cluster]')", highlight=False, soft_wrap=True)
+        plan = _dask_plan(client)
         futures = [client.submit(render_shard, [t.to_dict() for t in s], recipe_map, renderer,
-                                 None, pure=False, retries=1) for s in shards]
+                                 None, dask_plan=plan, pure=False, retries=1) for s in shards]
         by_key = {f.key: s for f, s in zip(futures, shards, strict=True)}
         for fut in as_completed(futures):
             try:
@@ -214,6 +333,7 @@ def run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler):
                     commit_terrain_files(out, res["line"]["terrain"], res.pop("terrain_files"))
                     commit_sample(out, res["path"], res.pop("files"))
                 tracker.add(res)
+        return link if live else None
     finally:
         if not isinstance(scheduler, Client):
             client.close()

@@ -1,4 +1,7 @@
-"""Dataset build throughput (``make bench``): frames per minute with 1 and 2 workers.
+"""Dataset build throughput (``make bench``): local workers, and Dask against local.
+
+``build_throughput``
+--------------------
 
 Each benchmark builds the same small recipe (:data:`BENCH_RECIPE`: real
 terrains, real Mitsuba rendering at reduced image sizes) into a fresh
@@ -17,19 +20,45 @@ both runs, so the ratio measures process parallelism; a real build gives
 each worker ``cores / workers`` threads, so a 1-worker build is faster than
 ``fpm_1`` here. On a machine shared with other work the ratio drops with the
 cores the others take (``load_average`` is recorded).
+
+``dask_vs_local``
+-----------------
+Builds :data:`DASK_RECIPE` (3 terrains x 2 frames, 128² camera: the recipe of
+the field trial's comparison) with ``N`` local worker processes, then through
+a real cluster started for it on this machine (``python -m dask scheduler``
+and ``python -m dask worker --nworkers N --nthreads 1`` as subprocesses, as a
+user starts them), ``repeats`` times each, alternating, and reports the median
+frames per minute of each (``fpm_local_N``, ``fpm_dask_N``; whole builds, from
+``landsafe dataset build``'s point of view: client connection, worker warm-up
+and committing included, cluster start excluded), their ratio
+``ratio_N = fpm_dask_N / fpm_local_N`` (target >= 0.9) and whether the two
+backends wrote the same bytes. Each Dask build gets a fresh cluster, so both
+backends start from cold render processes. The render thread setting is left
+as a build leaves it (each process its share of the cores), which is what the
+ratio checks. The cluster is stopped (its process groups terminated, then
+killed) also when a build fails.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
+import signal
+import statistics
+import subprocess
+import sys
 import tempfile
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from landsafe.datasets.build import build
 from landsafe.datasets.recipe import recipe_from_mapping
 from landsafe.datasets.renderer import DEFAULT_RENDERER
 
-__all__ = ["BENCHMARKS", "BENCH_RECIPE", "throughput"]
+__all__ = ["BENCHMARKS", "BENCH_RECIPE", "DASK_RECIPE", "dask_cluster", "dask_vs_local",
+           "throughput"]
 
 #: 4 terrains x 4 frames (tiers 1, 2, 3, 3), small images.
 BENCH_RECIPE = {
@@ -77,4 +106,128 @@ def _run(r, tmp: Path, renderer: str, workers, out: dict) -> None:
         out[f"steady_fpm_{n}"] = rep.steady_frames_per_minute(n)
 
 
-BENCHMARKS = {"build_throughput": throughput}
+#: 3 terrains x 2 frames (tiers 2 and 3), 128² camera: the field trial's Dask comparison.
+DASK_RECIPE = {
+    "name": "dask-bench",
+    "seed": 11,
+    "splits": {"train": 1, "val": 1, "test": 1},
+    "terrain": {"spec": {"extent_m": 4000.0, "rocks": {"field_size_m": 120.0}}},
+    "descent": {"per_terrain": 1, "altitudes_m": [2500.0, 400.0]},
+    "rig": {"camera": {"shape": [128, 128]}},
+    "grid": {"cells": 16},
+}
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 20.0) -> None:
+    """Terminate ``proc``'s own process group (it was started in a new session), then kill it."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        pass
+    try:  # the group: nannies and worker processes left behind
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait()
+
+
+@contextmanager
+def dask_cluster(workers: int, folder: Path, *, threads: int = 1, timeout: float = 90.0):
+    """A real Dask scheduler and ``dask worker --nworkers workers`` on this machine.
+
+    Yields the scheduler address once every worker has joined; stops both on exit.
+    Logs go to ``folder/scheduler.log`` and ``folder/workers.log``.
+    """
+    from distributed import Client
+
+    folder.mkdir(parents=True, exist_ok=True)
+    sched_file = folder / "scheduler.json"
+    py = [sys.executable, "-m", "dask"]
+    procs: list[subprocess.Popen] = []
+    try:
+        with open(folder / "scheduler.log", "wb") as log:
+            procs.append(subprocess.Popen(
+                [*py, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                 "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=folder))
+        t0 = time.monotonic()
+        while not sched_file.exists():
+            if procs[0].poll() is not None or time.monotonic() - t0 > timeout:
+                raise RuntimeError(f"dask scheduler did not start (see {folder / 'scheduler.log'})")
+            time.sleep(0.1)
+        time.sleep(0.2)  # the file is written whole, but give the reader a clean copy
+        address = json.loads(sched_file.read_text())["address"]
+        with open(folder / "workers.log", "wb") as log:
+            procs.append(subprocess.Popen(
+                [*py, "worker", address, "--nworkers", str(workers), "--nthreads", str(threads),
+                 "--local-directory", str(folder / "workers")],
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=folder))
+        with Client(address, timeout=timeout) as client:
+            client.wait_for_workers(workers, timeout=timeout)
+        yield address
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
+
+
+def _tree_digest(root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and not p.name.startswith("."):
+            h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
+
+
+def dask_vs_local(*, recipe: dict | None = None, renderer: str = DEFAULT_RENDERER,
+                  workers=None, repeats: int = 3) -> dict:
+    """Frames per minute of the same build locally and on a real Dask cluster, and the ratio.
+
+    ``workers``: worker counts to compare (default 1 and, on 2+ cores, 2); for
+    each, ``N`` local processes against ``N`` Dask worker processes of one thread.
+    """
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return {"skipped": "distributed is not installed (pip install 'landsafe[cluster]')"}
+    r = recipe_from_mapping(recipe or DASK_RECIPE)
+    cpus = os.cpu_count() or 1
+    workers = tuple(workers or ((1, 2) if cpus >= 2 else (1,)))
+    out: dict = {"frames": None, "cpu_count": cpus, "repeats": repeats, "target_ratio": 0.9,
+                 "workers": list(workers), "load_average_1min_start": os.getloadavg()[0],
+                 "identical": True, "runs": []}
+    with tempfile.TemporaryDirectory(prefix="landsafe-dask-bench-") as tmp:
+        tmp = Path(tmp)
+        for n in workers:
+            fpm: dict[str, list[float]] = {"local": [], "dask": []}
+            for i in range(repeats):
+                for backend in ("local", "dask"):
+                    dest = tmp / f"{backend}-{n}-{i}"
+                    load = os.getloadavg()[0]
+                    if backend == "local":
+                        rep = build(r, dest, workers=n, renderer=renderer, show_progress=False,
+                                    card=False, shard_size=2)
+                    else:
+                        with dask_cluster(n, tmp / f"cluster-{n}-{i}") as address:
+                            rep = build(r, dest, scheduler=address, renderer=renderer,
+                                        show_progress=False, card=False, shard_size=2)
+                    if rep.failed:
+                        raise RuntimeError(f"bench build failed: {rep.failed[0]['error']}")
+                    out["frames"] = rep.rendered
+                    fpm[backend].append(rep.frames_per_minute)
+                    out["runs"].append({"workers": n, "backend": backend, "seconds": rep.seconds,
+                                        "fpm": rep.frames_per_minute, "load_average_1min": load})
+                digests = {_tree_digest(tmp / f"{b}-{n}-{i}") for b in ("local", "dask")}
+                out["identical"] = out["identical"] and len(digests) == 1
+            out[f"fpm_local_{n}"] = statistics.median(fpm["local"])
+            out[f"fpm_dask_{n}"] = statistics.median(fpm["dask"])
+            out[f"ratio_{n}"] = out[f"fpm_dask_{n}"] / out[f"fpm_local_{n}"]
+    out["load_average_1min_end"] = os.getloadavg()[0]
+    return out
+
+
+BENCHMARKS = {"build_throughput": throughput, "dask_vs_local": dask_vs_local}
