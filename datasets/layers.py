@@ -126,8 +126,14 @@ def _walk(truth, path=()):
             yield p, v
 
 
-def _is_image(v) -> bool:
-    return isinstance(v, np.ndarray) and v.ndim >= 2 and v.shape != (4, 4)
+#: Truth keys that hold a matrix, not an image (written into meta.json).
+_MATRIX_KEYS = frozenset({"pose"})
+
+
+def _is_image(v, key: str) -> bool:
+    """Whether truth value ``v`` at ``key`` is an image (an EXR channel), by its name, not its
+    shape: a 4 x 4 sensor's range image is an image; the 4 x 4 ``pose`` is not."""
+    return isinstance(v, np.ndarray) and v.ndim >= 2 and key not in _MATRIX_KEYS
 
 
 def _place(path: tuple[str, ...]) -> tuple[str, str]:
@@ -159,7 +165,7 @@ def truth_layers(truth) -> tuple[dict, dict, dict]:
     layers: dict[str, dict[str, np.ndarray]] = {}
     sources: dict[str, dict[str, dict]] = {}
     for path, v in _walk(truth):
-        if not _is_image(v):
+        if not _is_image(v, path[-1]):
             continue
         stem, name = _place(path)
         if v.ndim == 3 and v.shape[2] == 3:
@@ -183,7 +189,7 @@ def truth_layers(truth) -> tuple[dict, dict, dict]:
                 sub = strip(v, (*path, str(k)))
                 if sub or not v:
                     out[k] = sub
-            elif not _is_image(v):
+            elif not _is_image(v, str(k)):
                 out[k] = v
         return out
 

@@ -207,6 +207,24 @@ def test_z_depth_of_a_tilted_sensor_over_a_flat_plane():
     assert "depth" in layers["truth_camera"] and "depth" not in obs.truth
 
 
+def test_a_4x4_sensor_image_is_a_channel_and_the_4x4_pose_stays_in_meta():
+    """Whether a truth array is an image is decided by its key, not by a 4 x 4 shape."""
+    from landsafe.datasets.layers import join_truth, truth_layers
+
+    rng = np.random.default_rng(3)
+    truth = {"pose": np.eye(4), "radar_true_range": rng.random((4, 4)).astype(np.float32),
+             "hazards": {"radar": {"rock": rng.random((4, 4)) > 0.5}}, "altitude": 9.0}
+    layers, sources, rest = truth_layers(truth)
+    np.testing.assert_array_equal(layers["truth_radar"]["true_range"], truth["radar_true_range"])
+    np.testing.assert_array_equal(layers["truth_radar"]["hazard.rock"],
+                                  truth["hazards"]["radar"]["rock"])
+    assert "radar_true_range" not in rest and "hazards" not in rest
+    np.testing.assert_array_equal(rest["pose"], np.eye(4))
+    assert "truth_pose" not in layers
+    back = join_truth(layers, {k: {"channels": v} for k, v in sources.items()}, rest)
+    np.testing.assert_array_equal(back["radar_true_range"], truth["radar_true_range"])
+
+
 # -- recipes ------------------------------------------------------------------------------
 
 def test_output_z_depth_recipe_key():
