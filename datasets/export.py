@@ -51,7 +51,6 @@ written under a temporary name and renamed; ``shards.json`` last.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import re
@@ -66,6 +65,7 @@ from landsafe.datasets.conventions import CONVENTIONS, SCHEMA_VERSION
 from landsafe.datasets.fields import landsafe_version, recipe_identity, units_of
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import Dataset, open_dataset
+from landsafe.datasets.writer import sha256_file
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import atomic_path, atomic_write_text, json_safe
 
@@ -154,14 +154,6 @@ def _members(sample, item, pngs, recipe_hash) -> list[tuple[str, bytes]]:
     return sorted(out)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 # -- the export -------------------------------------------------------------------------
 
 def _png_fields(ds: Dataset) -> dict[str, bytes]:
@@ -247,7 +239,7 @@ def export_webdataset(dataset: Dataset | str | Path, out: str | Path, *, shard_s
                             for member, data in _members(s, item, pngs, recipe_hash):
                                 _add(tar, member, data)
                             bar.advance(task)
-                    digest = _sha256(tmp)
+                    digest = sha256_file(tmp)
                 shards.append({"file": name, "count": len(chunk), "sha256": digest,
                                "samples": [r["sample"] for r in chunk.records]})
             index_splits[sp] = {"count": len(part), "shards": shards}
