@@ -26,8 +26,9 @@ cores the others take (``load_average`` is recorded).
 Builds :data:`DASK_RECIPE` (3 terrains x 2 frames, 128² camera: the recipe of
 the field trial's comparison) with ``N`` local worker processes, then through
 a real cluster started for it on this machine (``python -m dask scheduler``
-and ``python -m dask worker --nworkers N --nthreads 1`` as subprocesses, as a
-user starts them), ``repeats`` times each, alternating, and reports the median
+and ``python -m dask worker --nworkers N --nthreads 1`` as subprocesses, as the
+README tells a user to start them: profiler off, :data:`WORKER_ENV`), ``repeats``
+times each, alternating, and reports the median
 frames per minute of each (``fpm_local_N``, ``fpm_dask_N``; whole builds, from
 ``landsafe dataset build``'s point of view: client connection, worker warm-up
 and committing included, cluster start excluded), their ratio
@@ -136,9 +137,16 @@ def _stop(proc: subprocess.Popen, timeout: float = 20.0) -> None:
     proc.wait()
 
 
+#: How the README says to start render workers: Dask's statistical profiler off (it samples
+#: every worker thread's stack every 10 ms; measured here at ~2 % of a core per rendering worker).
+WORKER_ENV = {"DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
+
+
 @contextmanager
 def dask_cluster(workers: int, folder: Path, *, threads: int = 1, timeout: float = 90.0):
     """A real Dask scheduler and ``dask worker --nworkers workers`` on this machine.
+
+    The workers are started as the README recommends for rendering (:data:`WORKER_ENV`).
 
     Yields the scheduler address once every worker has joined; stops both on exit.
     Logs go to ``folder/scheduler.log`` and ``folder/workers.log``.
@@ -166,7 +174,8 @@ def dask_cluster(workers: int, folder: Path, *, threads: int = 1, timeout: float
             procs.append(subprocess.Popen(
                 [*py, "worker", address, "--nworkers", str(workers), "--nthreads", str(threads),
                  "--local-directory", str(folder / "workers")],
-                stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=folder))
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=folder,
+                env={**os.environ, **WORKER_ENV}))
         with Client(address, timeout=timeout) as client:
             client.wait_for_workers(workers, timeout=timeout)
         yield address
