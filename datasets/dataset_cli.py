@@ -37,13 +37,29 @@ def _build(args) -> int:
         require("render", "dataset build")  # before any work, not in every worker
     if args.scheduler:
         require("cluster", "dataset build --scheduler")
-    out = Path(args.out) if args.out else Path("build") / "datasets" / recipe.name
+    out = Path(args.out) if args.out else _default_out(recipe)
     report = build(recipe, out, workers=args.workers, scheduler=args.scheduler,
                    renderer=args.renderer or DEFAULT_RENDERER, shard_size=args.shard_size,
                    recycle=args.recycle, show_progress=not args.quiet)
     if args.report:
         atomic_write_text(args.report, json.dumps(report.to_dict(), indent=2))
     return 1 if report.failed else 0
+
+
+def _default_out(recipe) -> Path:
+    """``build/datasets/<recipe name>``, refused unless it resolves inside ``build/datasets``.
+
+    The name is a plain name (recipe validation), so only a planted link
+    (``build/datasets/<name>`` pointing elsewhere) can send it out.
+    """
+    from landsafe.terrain.paths import UnsafePathError, is_inside
+
+    base = Path("build") / "datasets"
+    out = base / recipe.name
+    if not is_inside(out, base) or out.resolve() == base.resolve():
+        raise UnsafePathError(f"{out}: the default output folder of recipe {recipe.name!r} "
+                              f"resolves outside {base} (to {out.resolve()}): give --out")
+    return out
 
 
 def _check(args) -> int:

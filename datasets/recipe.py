@@ -3,7 +3,7 @@
 A recipe is a TOML file with these tables (every key optional except where a
 default would be meaningless; see the dataclasses for defaults and ranges)::
 
-    name = "small"
+    name = "small"                   # a plain name: 1-64 of [A-Za-z0-9._-], no '..'
     description = "..."
     seed = 2026                      # the root seed of every random stream
     body = "moon"                    # optional: a planetary body preset (below)
@@ -92,6 +92,7 @@ from landsafe.terrain.overrides import (
     parse_override,
     validate_overridden,
 )
+from landsafe.terrain.paths import PLAIN_NAME_RULE, is_plain_name
 from landsafe.terrain.tables import tier_of_altitude
 
 __all__ = [
@@ -336,6 +337,8 @@ class Recipe:
 
     def __post_init__(self):
         validate(self)
+        if not is_plain_name(self.name):  # it names the default output folder and shards
+            raise ConfigError(f"name = {self.name!r}: expected {PLAIN_NAME_RULE}")
         for name in ("rig", "lander"):
             if not isinstance(getattr(self, name), dict):
                 raise ConfigError(f"{name} = {getattr(self, name)!r}: expected a table")
