@@ -29,12 +29,27 @@ and ``README.md`` are rewritten at the end from what is on disk.
 A Ctrl-C says how many samples were kept; the summary says when a build
 resumed or left samples missing. ``.build.lock`` (empty, never removed: see
 ``_Lock``) keeps two builds out of one folder.
+
+The output folder
+-----------------
+A build writes only into a folder that is its own (:func:`_check_out`): one that
+does not exist, an empty one, or a landsafe dataset: a folder holding the
+marker file ``.landsafe-dataset`` (the first file a build writes; one line, the
+recipe hash) or, built before the marker existed, ``recipe.toml`` with
+``manifest.jsonl`` or ``samples/``. Any other folder is refused, naming what is
+in it, and nothing in it is touched (its ``README.md``, ``manifest.jsonl`` and
+``.partial/`` stay as they were). A dataset of another recipe (marker or
+``recipe.toml`` of another hash) is refused too. Below the folder no symbolic
+link is followed (:mod:`landsafe.terrain.paths`): a link at ``.build.lock``,
+``.partial``, ``terrains/<id>``, ``samples/<split>``, a sample folder or a root
+file is an error naming it, before anything is rendered.
 """
 
 from __future__ import annotations
 
 import fcntl
 import json
+import os
 import shutil
 import sys
 import time
@@ -59,10 +74,13 @@ from landsafe.datasets.writer import (
 )
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import atomic_write_text
+from landsafe.terrain.paths import check_no_symlinks, open_nofollow, safe_file
 
 __all__ = ["BuildReport", "build"]
 
 LOCK = ".build.lock"
+#: Marker of a landsafe dataset folder, written first by a build: the recipe hash.
+MARKER = ".landsafe-dataset"
 
 
 # -- driver side ----------------------------------------------------------------
@@ -127,7 +145,9 @@ class _Lock:
         self.path = path
 
     def __enter__(self):
-        self.fh = open(self.path, "a")
+        # O_NOFOLLOW: a link planted at the lock's name is refused, not created through
+        fd = open_nofollow(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+        self.fh = os.fdopen(fd, "a")
         try:
             fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -157,22 +177,75 @@ def _existing_line(out: Path, task: SampleTask, recipe_hash: str) -> dict | None
     return manifest_line(task, meta, sha256_file(folder / SUMS))
 
 
+def _check_out(out: Path) -> None:
+    """Refuse ``out`` unless a build may write into it (module docstring, "The output folder").
+
+    Accepted: absent; empty (or holding only ``.build.lock``: a build killed at its
+    first step); holding :data:`MARKER`; or a dataset built before the marker
+    (``recipe.toml`` with ``manifest.jsonl`` or ``samples/``). Whose recipe it holds
+    is :func:`_prepare_root`'s check. Reads only: nothing is written into a
+    refused folder.
+    """
+    if not os.path.lexists(out):
+        return
+    if not out.is_dir():
+        raise BuildError(f"{out}: exists and is not a folder: choose another --out")
+    names = sorted(p.name for p in out.iterdir())
+    if not names or names == [LOCK] or MARKER in names:
+        return
+    if "recipe.toml" in names and ("manifest.jsonl" in names or "samples" in names):
+        return  # built by a landsafe from before the marker: resumed, and marked now
+    shown = ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
+    raise BuildError(f"{out}: not empty and not a landsafe dataset (holds {shown}; no "
+                     f"{MARKER}): refusing to write into it or clean it; choose a new or "
+                     "empty --out")
+
+
+def _marker_hash(out: Path) -> str | None:
+    """The recipe hash the folder's marker holds (None without a marker)."""
+    path = check_no_symlinks(out, MARKER)
+    if not path.exists():
+        return None
+    try:
+        return path.read_text("utf-8").strip() or "empty"
+    except (OSError, UnicodeDecodeError):
+        return "unreadable"
+
+
 def _prepare_root(out: Path, recipe: Recipe) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    rec = out / "recipe.toml"
+    """Under the lock: check the folder holds this recipe's dataset (or none), then write
+    the marker and ``recipe.toml`` and drop the leftovers of a killed build."""
+    _check_out(out)
+    rec = safe_file(out, "recipe.toml")
     text = recipe.to_toml()
+    held = [h for h in (_marker_hash(out),) if h is not None]
     if rec.exists() and rec.read_text("utf-8") != text:
         try:
-            old = load_recipe(rec).hash
+            held.append(load_recipe(rec).hash)
         except LandsafeError:
-            old = "unreadable"
-        if old != recipe.hash:
-            raise BuildError(
-                f"{out} holds a dataset of another recipe (hash {old[:12]}, this one "
-                f"{recipe.hash[:12]}{', with the --set overrides' if recipe.overrides else ''}"
-                "): choose another --out or delete it")
+            held.append("unreadable")
+    old = next((h for h in held if h != recipe.hash), None)
+    if old is not None:
+        raise BuildError(
+            f"{out} holds a dataset of another recipe (hash {old[:12]}, this one "
+            f"{recipe.hash[:12]}{', with the --set overrides' if recipe.overrides else ''}"
+            "): choose another --out or delete it")
+    atomic_write_text(safe_file(out, MARKER), recipe.hash + "\n")
     atomic_write_text(rec, text)
-    shutil.rmtree(out / PARTIAL, ignore_errors=True)  # leftovers of a killed build
+    _remove_partial(out)  # leftovers of a killed build
+
+
+def _remove_partial(out: Path) -> None:
+    """Delete ``out/.partial`` (refusing a link there: rmtree would skip it silently)."""
+    shutil.rmtree(check_no_symlinks(out, PARTIAL), ignore_errors=True)
+
+
+def _check_targets(out: Path, tasks: list[SampleTask]) -> None:
+    """Before any work: no link below ``out`` where the build will read or write."""
+    for rel in sorted({f"terrains/{t.terrain_id}/catalogue.json" for t in tasks}
+                      | {t.path for t in tasks}
+                      | {MARKER, "recipe.toml", PARTIAL, MANIFEST, "README.md"}):
+        check_no_symlinks(out, rel)
 
 
 def _progress(enabled: bool, total: int, done: int):
@@ -292,9 +365,11 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
     tasks = plan_samples(recipe)
     if on_plan is not None:
         on_plan(tasks)
+    _check_out(out)  # before the lock file is made in it
     out.mkdir(parents=True, exist_ok=True)
     report = BuildReport(out=out, planned=len(tasks))
     with _Lock(out / LOCK):
+        _check_targets(out, tasks)  # reads only: a refused folder is left as it was
         _prepare_root(out, recipe)
         lines: dict[str, dict] = {}
         todo: list[SampleTask] = []
@@ -331,11 +406,11 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
             else:
                 report.failed.append(res)
         ordered = [lines[t.sample_id] for t in tasks if t.sample_id in lines]
-        atomic_write_text(out / MANIFEST, "".join(
+        atomic_write_text(safe_file(out, MANIFEST), "".join(
             json.dumps(line, sort_keys=True) + "\n" for line in ordered))
         if card:
             write_card(out, recipe=recipe, lines=ordered, planned=len(tasks))
-        shutil.rmtree(out / PARTIAL, ignore_errors=True)
+        _remove_partial(out)
     report.seconds = time.perf_counter() - t_start
     report.tiers = dict(sorted(Counter(int(x["tier"]) for x in ordered).items()))
     report.splits = dict(Counter(x["split"] for x in ordered))

@@ -12,6 +12,7 @@ from pathlib import Path
 from landsafe.datasets.recipe import SPLITS, Recipe, recipe_dem
 from landsafe.datasets.renderer import DEFAULT_RENDERER
 from landsafe.terrain.fileio import atomic_write_text
+from landsafe.terrain.paths import safe_file
 from landsafe.terrain.tables import CAUSES
 
 __all__ = ["render_card", "write_card"]
@@ -205,5 +206,5 @@ def _dem_lines(r: Recipe) -> str:
 
 
 def write_card(root: str | Path, *, recipe: Recipe, lines: list[dict], planned: int) -> None:
-    atomic_write_text(Path(root) / "README.md", render_card(recipe=recipe, lines=lines,
-                                                            planned=planned))
+    atomic_write_text(safe_file(root, "README.md"),
+                      render_card(recipe=recipe, lines=lines, planned=planned))

@@ -32,6 +32,13 @@ from landsafe.datasets.plan import SampleTask
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.exr import write_exr
 from landsafe.terrain.fileio import atomic_write_bytes, json_safe
+from landsafe.terrain.paths import (
+    check_no_symlinks,
+    check_plain_name,
+    open_nofollow,
+    safe_dir,
+    safe_file,
+)
 
 __all__ = [
     "BuildError",
@@ -165,7 +172,8 @@ def manifest_line(task: SampleTask, meta: dict, digest: str) -> dict:
 
 
 def _write_fsync(path: Path, data: bytes) -> None:
-    with open(path, "wb") as fh:
+    # a new file in a new folder: O_EXCL and O_NOFOLLOW, so nothing planted is written through
+    with os.fdopen(open_nofollow(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL), "wb") as fh:
         fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
@@ -178,6 +186,10 @@ def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes], *,
     The folder is assembled under ``partial`` (default ``root/.partial``, on the
     same file system) and renamed into place. An existing folder at ``relpath``
     (a corrupt sample being redone) is moved aside first and deleted after the rename.
+    No symbolic link below ``root`` is followed (:func:`landsafe.terrain.paths.safe_dir`):
+    a link at ``.partial``, at a folder of ``relpath`` or at the sample folder is an
+    :class:`~landsafe.terrain.paths.UnsafePathError`; ``relpath`` cannot climb out of
+    ``root`` and every file name is a plain name.
 
     Returns
     -------
@@ -186,10 +198,11 @@ def commit_sample(root: str | Path, relpath: str, files: dict[str, bytes], *,
         digest): the sample checksum recorded in ``manifest.jsonl``.
     """
     root = Path(root)
-    final = root / relpath
-    partial = root / PARTIAL if partial is None else Path(partial)
-    partial.mkdir(parents=True, exist_ok=True)
-    final.parent.mkdir(parents=True, exist_ok=True)
+    for name in files:
+        check_plain_name(name, where=f"{root / relpath}: file")
+    safe_dir(root, relpath.rpartition("/")[0])
+    final = check_no_symlinks(root, relpath)  # inside root (no '..', not absolute), no link
+    partial = safe_dir(root, PARTIAL) if partial is None else Path(partial)
     tag = f"{relpath.replace('/', '_')}.{os.getpid()}.{uuid.uuid4().hex[:8]}"
     tmp = partial / tag
     tmp.mkdir()
@@ -252,8 +265,9 @@ def write_sample(folder: str | Path, data: SampleData) -> list[Path]:
 
 def commit_terrain_files(root: str | Path, terrain_id: str, files: dict[str, bytes]) -> None:
     """Write the per-terrain files (``terrains/<id>/catalogue.json``) unless already identical."""
+    check_plain_name(terrain_id, where=f"{Path(root) / 'terrains'}: terrain")
     for name, blob in sorted(files.items()):
-        path = Path(root) / "terrains" / terrain_id / name
+        path = safe_file(root, f"terrains/{terrain_id}/{check_plain_name(name, where='file')}")
         if path.exists() and path.read_bytes() == blob:
             continue
         atomic_write_bytes(path, blob)
@@ -275,7 +289,10 @@ def verify_sample_dir(folder: str | Path) -> list[str]:
         return [f"{sums_path}: missing"]
     except (ValueError, UnicodeDecodeError) as exc:
         return [f"{sums_path}: unreadable ({exc})"]
-    present = {p.name for p in folder.iterdir()} - {SUMS}
+    entries = list(folder.iterdir())
+    problems += [f"{p}: a symbolic link (a sample holds plain files only)"
+                 for p in sorted(entries) if p.is_symlink()]
+    present = {p.name for p in entries} - {SUMS}
     for name in sorted(set(sums) - present):
         problems.append(f"{folder / name}: missing")
     for name in sorted(present - set(sums)):
