@@ -20,6 +20,7 @@ catalogue present, no sample folder missing from the manifest.
 from __future__ import annotations
 
 import json
+import os
 from collections import defaultdict
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -30,6 +31,7 @@ import numpy as np
 from landsafe.datasets.writer import SUMS, sha256_file, verify_sample_dir
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.exr import read_exr, storage_dtype
+from landsafe.terrain.paths import UnsafePathError, check_plain_name, confined
 from landsafe.terrain.png import read_png16
 
 __all__ = ["CheckReport", "check_dataset", "check_sample", "meta_schema_problems"]
@@ -99,9 +101,18 @@ def _stored_as(dtype: np.dtype, schema_2: bool | None) -> tuple[str, ...]:
     return new if schema_2 else old
 
 
+def _in_sample(folder: Path, name, key: str) -> Path:
+    """A file named by ``meta.json`` inside the sample folder, or UnsafePathError."""
+    return confined(folder, name, where=f"{folder / 'meta.json'}: {key}",
+                    what="the sample folder")
+
+
 def _check_layer(folder: Path, stem: str, schema: dict, *,
                  schema_2: bool | None = True) -> list[str]:
-    path = folder / schema.get("file", f"{stem}.exr")
+    try:
+        path = _in_sample(folder, schema.get("file", f"{stem}.exr"), f"layers.{stem}.file")
+    except UnsafePathError as exc:
+        return [str(exc)]
     try:
         raw = read_exr(path)
     except Exception as exc:  # OpenEXR raises its own types for damaged files
@@ -158,11 +169,15 @@ def _check_images(folder: Path, meta: dict) -> list[str]:
     problems = []
     layers = meta.get("layers", {})
     for name, rec in sorted((meta.get("images") or {}).items()):
-        path = folder / name
         stem = rec["channel"].split(".", 1)[0]
         try:
+            path = _in_sample(folder, name, f"images.{name}")
             value, info = read_png16(path.read_bytes())
-            counts = read_exr(folder / layers[stem]["file"])[rec["channel"]]
+            counts = read_exr(_in_sample(folder, layers[stem]["file"],
+                                         f"layers.{stem}.file"))[rec["channel"]]
+        except UnsafePathError as exc:
+            problems.append(str(exc))
+            continue
         except (OSError, ValueError, KeyError) as exc:
             problems.append(f"{path}: unreadable ({exc})")
             continue
@@ -174,9 +189,17 @@ def _check_images(folder: Path, meta: dict) -> list[str]:
     return problems
 
 
-def check_sample(root: Path, line: dict) -> list[str]:
-    """Problems of one sample (manifest ``line``); [] when sound."""
-    folder = Path(root) / line["path"]
+def check_sample(root: Path, line: dict, *, where: str | None = None) -> list[str]:
+    """Problems of one sample (manifest ``line``); [] when sound.
+
+    A ``path`` that resolves outside ``root`` is one problem (``where`` names the
+    manifest line) and nothing outside is read.
+    """
+    where = where or f"{Path(root) / 'manifest.jsonl'}: sample {line.get('sample')!r}: path"
+    try:
+        folder = confined(root, line["path"], where=where, what="the dataset folder")
+    except UnsafePathError as exc:
+        return [str(exc)]
     if not folder.is_dir():
         return [f"{folder}: missing sample folder"]
     sums = folder / SUMS
@@ -257,7 +280,7 @@ def check_dataset(root: str | Path, *, progress: bool = False) -> CheckReport:
             f"dataset check: {root}: not a dataset (no manifest.jsonl; a build writes it "
             "when it finishes: rerun the build to complete an interrupted one)")
     report = CheckReport(root=root)
-    lines = []
+    lines, numbers = [], []
     for i, text in enumerate(manifest.read_text("utf-8").splitlines(), 1):
         if not text.strip():
             continue
@@ -271,6 +294,7 @@ def check_dataset(root: str | Path, *, progress: bool = False) -> CheckReport:
             report.problems.append(f"{manifest}:{i}: missing keys {missing}")
             continue
         lines.append(line)
+        numbers.append(i)
     report.samples = len(lines)
     for name in ("recipe.toml", "README.md"):
         if not (root / name).exists():
@@ -290,12 +314,17 @@ def check_dataset(root: str | Path, *, progress: bool = False) -> CheckReport:
         if len(paths) > 1:
             report.problems.append(f"{manifest}: sample {sid} listed {len(paths)} times")
             report.bad_samples.add(sid)
-    for terrain, splits in sorted(splits_of.items()):
+    for terrain, splits in sorted(splits_of.items(), key=lambda kv: str(kv[0])):
         if len(splits) > 1:
             report.problems.append(f"{manifest}: terrain {terrain} in splits {sorted(splits)}")
-        cat = root / "terrains" / terrain / "catalogue.json"
+        cat = root / "terrains" / str(terrain) / "catalogue.json"
         try:
+            check_plain_name(terrain, where=f"{manifest}: terrain")
+            cat = confined(root, f"terrains/{terrain}/catalogue.json",
+                           where=f"{manifest}: terrain {terrain}", what="the dataset folder")
             json.loads(cat.read_text("utf-8"))
+        except UnsafePathError as exc:
+            report.problems.append(str(exc))
         except FileNotFoundError:
             report.problems.append(f"{cat}: missing")
         except ValueError:
@@ -306,18 +335,26 @@ def check_dataset(root: str | Path, *, progress: bool = False) -> CheckReport:
 
     from rich.progress import track
 
-    it = track(lines, description="checking") if progress else lines
-    for line in it:
-        problems = check_sample(root, line)
+    numbered = list(zip(numbers, lines, strict=True))
+    it = track(numbered, description="checking") if progress else numbered
+    for i, line in it:
+        problems = check_sample(root, line, where=f"{manifest} line {i}: path")
         if problems:
             report.bad_samples.add(line["sample"])
             report.problems += problems
     listed = {line["path"] for line in lines}
     samples_dir = root / "samples"
-    if samples_dir.is_dir():
-        for split_dir in sorted(p for p in samples_dir.iterdir() if p.is_dir()):
-            for folder in sorted(p for p in split_dir.iterdir() if p.is_dir()):
+    links = [p for p in [samples_dir, root / "terrains"] if p.is_symlink()]
+    if samples_dir.is_dir() and not links:
+        split_dirs = sorted(samples_dir.iterdir())
+        links += [p for p in split_dirs if p.is_symlink()]
+        for split_dir in (p for p in split_dirs if p.is_dir() and not p.is_symlink()):
+            folders = sorted(split_dir.iterdir())
+            links += [p for p in folders if p.is_symlink()]
+            for folder in (p for p in folders if p.is_dir() and not p.is_symlink()):
                 rel = folder.relative_to(root).as_posix()
                 if rel not in listed:
                     report.problems.append(f"{folder}: sample folder not in manifest.jsonl")
+    report.problems += [f"{p}: a symbolic link (to {os.readlink(p)}); a dataset holds none"
+                        for p in links]
     return report

@@ -25,6 +25,7 @@ across tiers. Nothing here imports torch.
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from collections.abc import Callable, Iterator
 from functools import cached_property
@@ -40,6 +41,7 @@ from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.exr import read_exr
 from landsafe.terrain.grid import SafetyGrid
 from landsafe.terrain.lander import LanderSpec
+from landsafe.terrain.paths import UnsafePathError, check_plain_name, confined
 
 __all__ = ["open_dataset", "open_sample", "Dataset", "Sample", "OnboardInputs",
            "OnboardObservation", "CellLabels", "TorchView"]
@@ -109,15 +111,28 @@ class Sample:
     def terrain(self) -> str:
         return self.record["terrain"]
 
-    @property
+    @cached_property
     def path(self) -> Path:
-        return self.root / self.record["path"]
+        """The sample folder: the manifest ``path``, refused unless it resolves (links
+        followed) inside the dataset folder (:func:`landsafe.terrain.paths.confined`)."""
+        rel = self.record.get("path")
+        try:
+            return confined(self.root, rel, where="path", what="the dataset folder")
+        except UnsafePathError:  # name the manifest line (looked up only now, on failure)
+            return confined(self.root, rel, where=_where_in_manifest(self.root, self.record),
+                            what="the dataset folder")
+
+    def _file(self, name, key: str) -> Path:
+        """``name`` (a file name from ``meta.json``) inside the sample folder, or an error."""
+        return confined(self.path, name, where=f"{self.path / 'meta.json'}: {key}",
+                        what="the sample folder")
 
     # files
     @cached_property
     def meta(self) -> dict:
         """The whole ``meta.json`` (onboard meta under ``onboard``, truth under ``truth``)."""
-        return json.loads((self.path / "meta.json").read_text("utf-8"))
+        return json.loads(confined(self.path, "meta.json", where=str(self.path),
+                                   what="the sample folder").read_text("utf-8"))
 
     def layer(self, stem: str) -> dict[str, np.ndarray]:
         """Channels of ``<stem>.exr`` in their recorded dtypes (cached)."""
@@ -126,7 +141,8 @@ class Sample:
             schema = self.meta["layers"].get(stem)
             if schema is None:
                 raise KeyError(f"{self.path}: no layer {stem!r}; has {sorted(self.meta['layers'])}")
-            cache[stem] = decode_layer(read_exr(self.path / schema["file"]), schema)
+            path = self._file(schema["file"], f"layers.{stem}.file")
+            cache[stem] = decode_layer(read_exr(path), schema)
         return cache[stem]
 
     @property
@@ -269,7 +285,10 @@ class Dataset:
 
     def catalogue(self, terrain_id: str) -> dict:
         """The hazard catalogue of a terrain (``terrains/<id>/catalogue.json``)."""
-        return json.loads((self.root / "terrains" / terrain_id / "catalogue.json").read_text())
+        check_plain_name(terrain_id, where=f"{self.root / 'manifest.jsonl'}: terrain")
+        path = confined(self.root, f"terrains/{terrain_id}/catalogue.json",
+                        where=f"terrain {terrain_id}: catalogue", what="the dataset folder")
+        return json.loads(path.read_text())
 
     @cached_property
     def item_template(self) -> ItemTemplate:
@@ -325,6 +344,18 @@ class Dataset:
                          transform=transform)
 
 
+def _where_in_manifest(root: Path, record: dict) -> str:
+    """``"<root>/manifest.jsonl line N: path"`` for the line holding ``record`` (for errors)."""
+    manifest = Path(root) / "manifest.jsonl"
+    try:
+        for i, text in enumerate(manifest.read_text("utf-8").splitlines(), 1):
+            if text.strip() and json.loads(text) == record:
+                return f"{manifest} line {i}: path"
+    except (OSError, ValueError):
+        pass
+    return f"{manifest}: sample {record.get('sample')!r}: path"
+
+
 def open_dataset(root: str | Path) -> Dataset:
     """Open the dataset in folder ``root`` (exported as ``landsafe.datasets.open``)."""
     return Dataset(root)
@@ -333,6 +364,8 @@ def open_dataset(root: str | Path) -> Dataset:
 def open_sample(sample_dir: str | Path) -> Sample:
     """A :class:`Sample` for one sample folder, outside its dataset's manifest."""
     sample_dir = Path(sample_dir)
+    if sample_dir.name in ("", ".", ".."):  # its name is its path below its parent
+        sample_dir = Path(os.path.abspath(sample_dir))
     meta_path = sample_dir / "meta.json"
     if not meta_path.is_file():
         raise LandsafeError(f"{sample_dir}: not a sample folder (no meta.json)")
