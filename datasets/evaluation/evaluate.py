@@ -28,6 +28,12 @@ Outputs in ``RESULTS/``:
 * ``frames/<feature set>/<sample>.npz``: the per-frame score grids of every engine,
   the targets, the ``observed`` mask and the evidential ``m_theta``.
 * ``figures/*.png`` (default feature set).
+
+Every file lands inside ``RESULTS/``: the sample ids (from the manifest) and the
+feature-set names (from the model) that name files and folders must be plain
+names (:func:`landsafe.terrain.paths.check_plain_name`), checked before any
+work, and no symbolic link below ``RESULTS/`` is followed
+(:func:`landsafe.terrain.paths.safe_dir`).
 """
 
 from __future__ import annotations
@@ -84,6 +90,7 @@ from landsafe.fusion.names import SCORES, TIERS
 from landsafe.fusion.pipeline import OnboardPipeline
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import json_safe
+from landsafe.terrain.paths import check_plain_name, safe_dir, safe_file
 from landsafe.terrain.tables import DEFAULT_FEATURE_SET
 
 __all__ = ["evaluate", "model_feature_sets"]
@@ -149,6 +156,12 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
     sets = model_feature_sets(model)
     default_set = next(iter(sets))
     pipeline = sets[default_set]["pipeline"]
+    manifest = Path(dataset_dir) / "manifest.jsonl"
+    for s in samples:  # each names a file under frames/: a plain name or nothing is written
+        check_plain_name(s.id, where=f"{manifest}: sample")
+    for name in sets:
+        check_plain_name(name, where=f"{model_path}: feature_sets")
+    frame_dirs = {name: safe_dir(out_dir, f"frames/{name}") for name in sets}
     by_id = {s.id: s for s in samples}
     groups = {s.id: f"{s.meta.get('terrain')}/{s.meta.get('descent')}" for s in samples}
     nominal, features_of, det_acc = [], {}, {}
@@ -170,7 +183,7 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
                 out = entry["pipeline"].run(obs, meta, grid, lander)
                 f = frame_result(s, out, _margin(lander, grid), targets=targets)
                 by_set[name].append(f)
-                save_frame(out_dir / "frames" / name / f"{s.id}.npz", f)
+                save_frame(safe_file(frame_dirs[name], f"{s.id}.npz"), f)
             out = pipeline.run(obs, meta, grid, lander)
             t = time.perf_counter()
             ctx = pipeline.context(meta, out.aux, lander)
@@ -180,7 +193,7 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
             nominal.append(f)
             by_set[default_set].append(f)
             features_of[s.id] = out.features
-            save_frame(out_dir / "frames" / default_set / f"{s.id}.npz", f)
+            save_frame(safe_file(frame_dirs[default_set], f"{s.id}.npz"), f)
             terrain_id = s.meta.get("terrain")
             if terrain_id not in terrains:  # one rebuild and one catalogue read per terrain
                 terrains[terrain_id] = terrain_of(s, notes)
@@ -244,10 +257,10 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
         metrics["registration"]["errors"] = sorted(set(reg["errors"]["message"]))[:5]
     if figures:
         reps = representatives(nominal, groups)
+        figs_dir = safe_dir(out_dir, "figures")
         with progress_bar(progress) as bar:
             metrics["figures"], metrics["figure_captions"] = make_figures(
                 out_dir, nominal, reps, by_id, features_of, terrains, catalogues, bar, notes)
-        figs_dir = out_dir / "figures"
         metrics["figures"]["headline_auc"] = str(figure_headline(
             figs_dir / "headline_auc.png", headline=metrics["headline"]).relative_to(out_dir))
         metrics["figure_captions"]["headline_auc"] = (

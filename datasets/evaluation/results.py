@@ -20,6 +20,7 @@ import numpy as np
 
 from landsafe.datasets.evaluation.targets import AREA_UNSAFE_THRESHOLD, cell_targets
 from landsafe.terrain.fileio import atomic_path, atomic_write_text, json_safe
+from landsafe.terrain.paths import safe_file
 from landsafe.terrain.tables import CAUSES
 
 __all__ = ["LABEL_SETS", "FrameResult", "label_targets", "sample_targets", "frame_result",
@@ -220,6 +221,6 @@ def timing_summary(frames: list[FrameResult]) -> dict:
 
 def write_metrics(out_dir: str | Path, metrics: dict) -> Path:
     """Write ``metrics.json`` (NaN -> null) atomically; returns its path."""
-    path = Path(out_dir) / "metrics.json"
+    path = safe_file(out_dir, "metrics.json")  # a link planted there is refused
     atomic_write_text(path, json.dumps(json_safe(metrics), indent=1, allow_nan=False))
     return path

@@ -48,6 +48,7 @@ from landsafe.fusion.pipeline import OnboardPipeline
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import atomic_write_text, json_safe
 from landsafe.terrain.lander import LanderSpec
+from landsafe.terrain.paths import safe_file
 
 __all__ = ["TARGET_FALSE_SAFE", "load_calibrators", "load_operating_points", "operating_point",
            "train"]
@@ -321,5 +322,7 @@ def train(dataset_dir: str | Path, out: str | Path, *, feature_sets: Sequence[st
         "provenance": {"dataset": str(Path(dataset_dir).resolve()), "seed": int(seed),
                        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())},
     }
-    atomic_write_text(out, json.dumps(json_safe(model), indent=1, allow_nan=False))
+    out = Path(out)  # a link at --out is refused, not replaced (its folder is the user's)
+    atomic_write_text(safe_file(out.parent, out.name),
+                      json.dumps(json_safe(model), indent=1, allow_nan=False))
     return {"model": model, "lines": lines}
