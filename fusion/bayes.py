@@ -44,7 +44,9 @@ and of the container (``TieredBayes.save``)::
     {"schema": "landsafe.fusion.tiered_bayes", "schema_version": 1,
      "tiers": {"1": {<one tier>}, "2": {...}, "3": {...}}, "provenance": {...}}
 
-A file of another schema or version raises ``ConfigError`` naming what was found.
+A file of another schema or version, or with any value out of its range, raises
+``ConfigError`` naming the key and the value (:mod:`landsafe.fusion.model_schema`
+defines both layouts).
 """
 
 from __future__ import annotations
@@ -55,19 +57,30 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.fusion._modelio import check_schema, read_model, write_model
+from landsafe.fusion._modelio import read_json_file, write_model
 from landsafe.fusion.certainty import apply_observed, context_tier, resolve_context
-from landsafe.fusion.names import FEATURE_SETS, FEATURES_BY_TIER, check_feature_set, check_tier
+from landsafe.fusion.model_schema import (
+    BAYES_SCHEMA,
+    BAYES_VERSION,
+    TIERED_BAYES_SCHEMA,
+    BayesTierModel,
+    TieredBayesModel,
+)
+from landsafe.fusion.names import (
+    BOOLEAN_FEATURES,
+    FEATURE_SETS,
+    FEATURES_BY_TIER,
+    check_feature_set,
+    check_tier,
+)
 from landsafe.terrain.config import ConfigError, LandsafeError
 
 __all__ = ["BayesEngine", "TieredBayes", "load_bayes", "BOOLEAN_FEATURES",
            "TIER_FEATURES"]
 
-SCHEMA = "landsafe.fusion.bayes"
-TIERED_SCHEMA = "landsafe.fusion.tiered_bayes"
-SCHEMA_VERSION = 2
-
-BOOLEAN_FEATURES = ("craters", "rocks")
+SCHEMA = BAYES_SCHEMA
+TIERED_SCHEMA = TIERED_BAYES_SCHEMA
+SCHEMA_VERSION = BAYES_VERSION
 
 
 #: Table 3 (the tier's features), from the one copy in :mod:`landsafe.fusion.names`.
@@ -387,32 +400,26 @@ class BayesEngine:
         }
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> BayesEngine:
-        check_schema(data, SCHEMA, SCHEMA_VERSION, "bayes model")
-        try:
-            eng = cls(data["tier"], features=data["features"],
-                      var_smoothing=data["var_smoothing"], alpha=data["alpha"],
-                      all_missing=data.get("all_missing", "nan"),
-                      feature_set=data["feature_set"], max_correlation=data["max_correlation"],
-                      max_skew=data["max_skew"])
-            eng.used = tuple(data["used"])
-            eng.dropped = {f: list(v) for f, v in data["dropped"].items()}
-            eng.transforms = {f: dict(v) for f, v in data["transforms"].items()}
-            eng.classes_ = np.array([0, 1])
-            eng.class_count_ = np.asarray(data["class_count"], float)
-            eng.class_prior_ = np.asarray(data["class_prior"], float)
-            eng.epsilon_ = float(data["epsilon"])
-            eng.theta_ = {f: np.asarray(v["theta"], float) for f, v in data["gaussian"].items()}
-            eng.var_ = {f: np.asarray(v["var"], float) for f, v in data["gaussian"].items()}
-            eng.prob_ = {f: np.asarray(v["p"], float) for f, v in data["bernoulli"].items()}
-            eng.feature_count_ = {f: np.asarray(v["count"], float) for d in
-                                  (data["gaussian"], data["bernoulli"]) for f, v in d.items()}
-        except KeyError as exc:
-            raise ConfigError(f"bayes model: key {exc.args[0]!r} missing") from None
-        missing = [f for f in eng.used if f not in eng.theta_ and f not in eng.prob_]
-        if missing:
-            raise ConfigError(f"bayes model: features {missing} have no parameters")
-        eng.provenance = dict(data.get("provenance") or {})
+    def from_dict(cls, data) -> BayesEngine:
+        """The engine of a :class:`~landsafe.fusion.model_schema.BayesTierModel` (or its
+        dict, validated first: ConfigError naming the key)."""
+        m = BayesTierModel.check(data, source="bayes model")
+        eng = cls(m.tier, features=m.features, var_smoothing=m.var_smoothing, alpha=m.alpha,
+                  all_missing=m.all_missing, feature_set=m.feature_set,
+                  max_correlation=m.max_correlation, max_skew=m.max_skew)
+        eng.used = tuple(m.used)
+        eng.dropped = {f: list(v) for f, v in m.dropped.items()}
+        eng.transforms = {f: t.to_dict() for f, t in m.transforms.items()}
+        eng.classes_ = np.array([0, 1])
+        eng.class_count_ = np.asarray(m.class_count, float)
+        eng.class_prior_ = np.asarray(m.class_prior, float)
+        eng.epsilon_ = float(m.epsilon)
+        eng.theta_ = {f: np.asarray(v.theta, float) for f, v in m.gaussian.items()}
+        eng.var_ = {f: np.asarray(v.var, float) for f, v in m.gaussian.items()}
+        eng.prob_ = {f: np.asarray(v.p, float) for f, v in m.bernoulli.items()}
+        eng.feature_count_ = {f: np.asarray(v.count, float) for d in (m.gaussian, m.bernoulli)
+                              for f, v in d.items()}
+        eng.provenance = dict(m.provenance)
         return eng
 
     def save(self, path) -> Path:
@@ -420,8 +427,7 @@ class BayesEngine:
 
     @classmethod
     def load(cls, path) -> BayesEngine:
-        return cls.from_dict(read_model(path, what="bayes model", schema=SCHEMA,
-                                        version=SCHEMA_VERSION))
+        return cls.from_dict(BayesTierModel.read(path, what="bayes model"))
 
 
 class TieredBayes:
@@ -468,13 +474,12 @@ class TieredBayes:
                 "provenance": self.provenance}
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> TieredBayes:
-        check_schema(data, TIERED_SCHEMA, SCHEMA_VERSION, "tiered bayes model")
-        obj = cls({int(t): BayesEngine.from_dict(d) for t, d in data["tiers"].items()})
-        for t, m in obj.models.items():
-            if m.tier != t:
-                raise ConfigError(f"tiered bayes model: tiers.{t} holds a tier-{m.tier} model")
-        obj.provenance = dict(data.get("provenance") or {})
+    def from_dict(cls, data) -> TieredBayes:
+        """The engines of a :class:`~landsafe.fusion.model_schema.TieredBayesModel` (or its
+        dict, validated first: ConfigError naming the key)."""
+        m = TieredBayesModel.check(data, source="tiered bayes model")
+        obj = cls({int(t): BayesEngine.from_dict(d) for t, d in m.tiers.items()})
+        obj.provenance = dict(m.provenance)
         return obj
 
     def save(self, path) -> Path:
@@ -482,13 +487,12 @@ class TieredBayes:
 
     @classmethod
     def load(cls, path) -> TieredBayes:
-        return cls.from_dict(read_model(path, what="tiered bayes model", schema=TIERED_SCHEMA,
-                                        version=SCHEMA_VERSION))
+        return cls.from_dict(TieredBayesModel.read(path, what="tiered bayes model"))
 
 
 def load_bayes(path):
     """Load a BayesEngine or a TieredBayes JSON file, whichever it holds."""
-    data = read_model(path, what="bayes model")
-    if isinstance(data, Mapping) and data.get("schema") == TIERED_SCHEMA:
-        return TieredBayes.from_dict(data)
-    return BayesEngine.from_dict(data)
+    data = read_json_file(path, what="bayes model")
+    if data.get("schema") == TIERED_SCHEMA:
+        return TieredBayes.from_dict(TieredBayesModel.check(data, source=str(path)))
+    return BayesEngine.from_dict(BayesTierModel.check(data, source=str(path)))

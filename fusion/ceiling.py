@@ -17,19 +17,20 @@ inside the model JSON.
 from __future__ import annotations
 
 import base64
+import zipfile
 from collections.abc import Mapping
 
 import numpy as np
 
-from landsafe.fusion._modelio import check_schema
 from landsafe.fusion.certainty import apply_observed, context_tier, resolve_context
+from landsafe.fusion.model_schema import CEILING_SCHEMA, CEILING_VERSION, CeilingModel
 from landsafe.fusion.names import FEATURE_SETS, check_feature_set, check_tier
 from landsafe.terrain.config import ConfigError, LandsafeError
 
 __all__ = ["CeilingEngine", "TRUSTED_TYPES"]
 
-SCHEMA = "landsafe.fusion.ceiling"
-SCHEMA_VERSION = 1
+SCHEMA = CEILING_SCHEMA
+SCHEMA_VERSION = CEILING_VERSION
 
 #: The only types a ceiling file may contain beyond skops' own safe defaults.
 TRUSTED_TYPES: tuple[str, ...] = (
@@ -129,20 +130,24 @@ class CeilingEngine:
                 "provenance": self.provenance}
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> CeilingEngine:
-        check_schema(data, SCHEMA, SCHEMA_VERSION, "ceiling model")
-        try:
-            obj = cls(data["feature_set"], params=data["params"], seed=data["seed"])
-            for t, d in data["tiers"].items():
-                if list(d["features"]) != list(obj.features(int(t))):
-                    raise ConfigError(f"ceiling model: tier {t} features {d['features']} are "
-                                      f"not the {obj.feature_set!r} set's")
-                obj.models[int(t)] = _loads(base64.b64decode(d["skops_base64"], validate=True))
-        except ConfigError:
-            raise
-        except KeyError as exc:
-            raise ConfigError(f"ceiling model: key {exc.args[0]!r} missing") from None
-        except (ValueError, TypeError) as exc:
-            raise ConfigError(f"ceiling model: unreadable skops data ({exc})") from None
-        obj.provenance = dict(data.get("provenance") or {})
+    def from_dict(cls, data) -> CeilingEngine:
+        """The engine of a :class:`~landsafe.fusion.model_schema.CeilingModel` (or its dict,
+        validated first: ConfigError naming the key); the trees are read by skops with the
+        trusted types only."""
+        m = CeilingModel.check(data, source="ceiling model")
+        obj = cls(m.feature_set, params=m.params, seed=m.seed)
+        for t, d in m.tiers.items():
+            try:
+                raw = base64.b64decode(d.skops_base64, validate=True)
+            except ValueError as exc:
+                raise ConfigError(f"ceiling model: tiers.{t}.skops_base64: not base64 "
+                                  f"({exc})") from None
+            try:
+                obj.models[int(t)] = _loads(raw)
+            except ConfigError:
+                raise
+            except (ValueError, TypeError, KeyError, OSError, zipfile.BadZipFile) as exc:
+                raise ConfigError(f"ceiling model: tiers.{t}.skops_base64: unreadable skops "
+                                  f"data ({type(exc).__name__}: {exc})") from None
+        obj.provenance = dict(m.provenance)
         return obj

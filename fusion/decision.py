@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.fusion._modelio import check_schema, read_model, write_model
+from landsafe.fusion._modelio import write_model
+from landsafe.fusion.model_schema import LEARNED_SCHEMA, LEARNED_VERSION, LearnedFusionModel
 from landsafe.fusion.names import ENGINES
 from landsafe.terrain.config import ConfigError, LandsafeError
 
@@ -33,8 +34,8 @@ HUNSAFE_CALL = 1.0 / 6.0
 #: Eq. 18 with w_f = w_p = w_e = 1/3 (the paper's equal setting).
 DEFAULT_WEIGHTS = {"fuzzy": 1.0 / 3.0, "bayes": 1.0 / 3.0, "evidential": 1.0 / 3.0}
 
-SCHEMA = "landsafe.fusion.learned_fusion"
-SCHEMA_VERSION = 1
+SCHEMA = LEARNED_SCHEMA
+SCHEMA_VERSION = LEARNED_VERSION
 _EPS = 1e-6
 
 
@@ -206,14 +207,14 @@ class LearnedFusion:
                 "intercept": self.intercept_, "provenance": self.provenance}
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> LearnedFusion:
-        check_schema(data, SCHEMA, SCHEMA_VERSION, "learned fusion model")
-        obj = cls(C=data["C"], engines=data["engines"])
-        obj.coef_ = np.asarray(data["coef"], float)
-        obj.intercept_ = float(data["intercept"])
-        if obj.coef_.shape != (len(obj.engines),):
-            raise ConfigError("learned fusion model: coef has the wrong length for engines")
-        obj.provenance = dict(data.get("provenance") or {})
+    def from_dict(cls, data) -> LearnedFusion:
+        """The stacking of a :class:`~landsafe.fusion.model_schema.LearnedFusionModel` (or
+        its dict, validated first: ConfigError naming the key)."""
+        m = LearnedFusionModel.check(data, source="learned fusion model")
+        obj = cls(C=m.C, engines=m.engines)
+        obj.coef_ = np.asarray(m.coef, float)
+        obj.intercept_ = float(m.intercept)
+        obj.provenance = dict(m.provenance)
         return obj
 
     def save(self, path) -> Path:
@@ -223,5 +224,4 @@ class LearnedFusion:
     @classmethod
     def load(cls, path) -> LearnedFusion:
         """Read a file written by :meth:`save`; ConfigError naming the path if it is not one."""
-        return cls.from_dict(read_model(path, what="learned fusion model", schema=SCHEMA,
-                                        version=SCHEMA_VERSION))
+        return cls.from_dict(LearnedFusionModel.read(path, what="learned fusion model"))

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from landsafe.fusion._modelio import check_schema, read_model, write_model
+from landsafe.fusion._modelio import write_model
 from landsafe.fusion.certainty import (
     AREA_FEATURES,
     active_sensors,
@@ -53,7 +53,13 @@ from landsafe.fusion.certainty import (
     feature_certainty,
     resolve_context,
 )
-from landsafe.fusion.membership import BooleanPartition, load_membership, resolve_partition
+from landsafe.fusion.membership import (
+    INPUT_VARIABLES,
+    BooleanPartition,
+    load_membership,
+    resolve_partition,
+)
+from landsafe.fusion.model_schema import FUZZY_SCHEMA, FUZZY_VERSION, FuzzyModel
 from landsafe.fusion.names import (
     DEFAULT_FORM,
     FEATURE_CAUSE,
@@ -68,8 +74,8 @@ from landsafe.terrain.config import ConfigError
 
 __all__ = ["FuzzyEngine", "SAFETY_TABLES", "CERTAINTY_TABLES", "SENSOR_FEATURES"]
 
-SCHEMA = "landsafe.fusion.fuzzy"
-SCHEMA_VERSION = 2
+SCHEMA = FUZZY_SCHEMA
+SCHEMA_VERSION = FUZZY_VERSION
 
 #: Safety rule table and certainty rule table of each sensor.
 SAFETY_TABLES = {"radar": "table4", "camera": "table5", "lidar": "table6"}
@@ -233,8 +239,7 @@ class FuzzyEngine:
         lander = (context or {}).get("lander")
         tier = str(context_tier(context, features)) if context or features else None
         fitted = self.tier_points.get(tier, {})
-        names = ["height", "slope", "lidar_roughness", "hazard", "reflectance", "incidence",
-                 "range", "sun_angle", "angular_motion"]
+        names = [n for n in INPUT_VARIABLES if n != "camera_roughness"]
         if self.form == "veto":
             names += [v for v in dict.fromkeys(self.membership["veto"]["features"].values())
                       if v not in names and v != "camera_roughness"]
@@ -421,14 +426,16 @@ class FuzzyEngine:
         }
 
     @classmethod
-    def from_dict(cls, data: Mapping) -> FuzzyEngine:
-        check_schema(data, SCHEMA, SCHEMA_VERSION, "fuzzy model")
-        eng = cls(tnorm=data["tnorm"], defuzz=data["defuzz"], rules=data["rules"],
-                  membership=data["membership"], camera_mode=data["camera_mode"],
-                  camera_points=data["camera_points"], use_certainty=data["use_certainty"],
-                  resolution=data["resolution"], feature_set=data["feature_set"],
-                  form=data["form"], tier_points=data["tier_points"])
-        eng.provenance = dict(data.get("provenance") or {})
+    def from_dict(cls, data) -> FuzzyEngine:
+        """The engine of a :class:`~landsafe.fusion.model_schema.FuzzyModel` (or its dict,
+        validated first: ConfigError naming the key)."""
+        m = FuzzyModel.check(data, source="fuzzy model")
+        eng = cls(tnorm=m.tnorm, defuzz=m.defuzz, rules=m.rules,
+                  membership=m.membership.to_dict(), camera_mode=m.camera_mode,
+                  camera_points=m.camera_points, use_certainty=m.use_certainty,
+                  resolution=m.resolution, feature_set=m.feature_set, form=m.form,
+                  tier_points=m.tier_points)
+        eng.provenance = dict(m.provenance)
         return eng
 
     def save(self, path) -> Path:
@@ -438,5 +445,4 @@ class FuzzyEngine:
     @classmethod
     def load(cls, path) -> FuzzyEngine:
         """Read a file written by :meth:`save`; ConfigError naming the path if it is not one."""
-        return cls.from_dict(read_model(path, what="fuzzy model", schema=SCHEMA,
-                                        version=SCHEMA_VERSION))
+        return cls.from_dict(FuzzyModel.read(path, what="fuzzy model"))

@@ -23,6 +23,8 @@ from landsafe.terrain.lander import LanderSpec
 __all__ = [
     "BooleanPartition",
     "DATA_DIR",
+    "INPUT_VARIABLES",
+    "LANDER_SCALES",
     "Partition",
     "lander_limits",
     "load_membership",
@@ -30,6 +32,15 @@ __all__ = [
 ]
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
+
+#: The variables every fuzzy engine reads (the rule tables' and certainties' inputs);
+#: the veto form adds the variables of ``veto.features``.
+INPUT_VARIABLES: tuple[str, ...] = ("height", "slope", "lidar_roughness", "hazard",
+                                    "reflectance", "incidence", "range", "sun_angle",
+                                    "angular_motion", "camera_roughness")
+#: Lander limits a variable's ``scale`` may name (the keys of :func:`lander_limits`).
+LANDER_SCALES: tuple[str, ...] = ("footprint_diameter_m", "max_slope_rad", "max_rock_height_m",
+                                  "max_roughness_m")
 
 def lander_limits(lander=None) -> dict:
     """Lander limits in SI units from a LanderSpec, its (partial) dict or None (defaults).

@@ -25,6 +25,7 @@ from landsafe.terrain.tables import (
 )
 
 __all__ = [
+    "BOOLEAN_FEATURES",
     "PRINTED_FORM_SETS",
     "check_printed_form",
     "ALL_FEATURES",
@@ -47,6 +48,8 @@ __all__ = [
     "check_tier",
 ]
 
+#: The Boolean (detector) features: Bernoulli in the Bayes engine, Gaussian all others.
+BOOLEAN_FEATURES: tuple[str, ...] = ("craters", "rocks")
 #: The three reasoning engines of section 4 (fuzzy s_f, Bayes s_p, evidential s_e).
 ENGINES: tuple[str, ...] = ("fuzzy", "bayes", "evidential")
 #: Decision fusions: Eqs. 16-18 (min, max, weighted average), the veto fusion (the

@@ -113,21 +113,24 @@ class OnboardPipeline:
                    evidential=EvidentialEngine(fuzzy=fuzzy, form=form), feature_set=feature_set)
 
     @classmethod
-    def from_model(cls, model: Mapping, feature_set: str | None = None) -> OnboardPipeline:
-        """The pipeline of one feature set of a model dict (None: the model's default set).
+    def from_model(cls, model, feature_set: str | None = None) -> OnboardPipeline:
+        """The pipeline of one feature set of a model (None: the model's default set).
 
-        ``model`` as :func:`~landsafe.fusion.model.load_model` returns it.
+        ``model`` as :func:`~landsafe.fusion.model.load_model` returns it (a validated
+        :class:`~landsafe.fusion.model_schema.ModelFile`), or the file's dict, which is
+        validated first.
         """
         name, part = feature_set_model(model, feature_set)
-        fuzzy = FuzzyEngine.from_dict(part["fuzzy"])
-        ev = part["evidential"]
-        evidential = EvidentialEngine(form=ev.get("form"), score=ev.get("score"),
-                                      reliability=ev.get("reliability"),
-                                      use_certainty=ev.get("use_certainty", True), fuzzy=fuzzy)
-        learned = {int(t): LearnedFusion.from_dict(d) for t, d in (part["learned"] or {}).items()}
-        ceiling = CeilingEngine.from_dict(part["ceiling"]) if part["ceiling"] else None
-        return cls(fuzzy=fuzzy, bayes=TieredBayes.from_dict(part["bayes"]),
-                   evidential=evidential, learned=learned, weights=part.get("weights"),
+        fuzzy = FuzzyEngine.from_dict(part.fuzzy)
+        ev = part.evidential
+        evidential = EvidentialEngine(form=ev.form, score=ev.score,
+                                      reliability=dict(ev.reliability),
+                                      use_certainty=ev.use_certainty, fuzzy=fuzzy)
+        learned = {int(t): LearnedFusion.from_dict(d) for t, d in part.learned.items()}
+        ceiling = CeilingEngine.from_dict(part.ceiling) if part.ceiling is not None else None
+        return cls(fuzzy=fuzzy, bayes=TieredBayes.from_dict(part.bayes),
+                   evidential=evidential, learned=learned,
+                   weights=dict(part.weights) if part.weights is not None else None,
                    ceiling=ceiling, feature_set=name)
 
     # stages ----------------------------------------------------------------------------

@@ -79,41 +79,34 @@ from landsafe.datasets.evaluation.truth_scores import (
 )
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import open_dataset
-from landsafe.fusion.model import load_model
+from landsafe.fusion.model import check_model, load_model
 from landsafe.fusion.names import SCORES, TIERS
 from landsafe.fusion.pipeline import OnboardPipeline
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import json_safe
-from landsafe.terrain.tables import DEFAULT_FEATURE_SET
 
 __all__ = ["evaluate", "model_feature_sets"]
 
 
-def model_feature_sets(model: dict) -> dict:
+def model_feature_sets(model) -> dict:
     """``{feature set: {"pipeline", "operating_points", "calibrators"}}``, default set first.
 
-    A model holds one pipeline per feature set under ``model["feature_sets"][name]``;
-    a model of one pipeline (older files) gives that one, named by its
-    ``feature_set`` key (``"default"`` when it has none).
+    ``model`` is a validated :class:`~landsafe.fusion.model_schema.ModelFile` (as
+    :func:`~landsafe.fusion.model.load_model` returns it) or the file's dict, which is
+    validated first. A model holds one pipeline per feature set under
+    ``feature_sets``; each set's operating points are plain dicts and its calibrators
+    :class:`IsotonicCalibrator` objects.
     """
-    sets = model.get("feature_sets")
-    if isinstance(sets, dict) and sets:
-        first = model.get("default_feature_set", DEFAULT_FEATURE_SET)
-        return {name: {"pipeline": OnboardPipeline.from_model(model, feature_set=name),
-                       "operating_points": (sets[name] or {}).get("operating_points") or {},
-                       "calibrators": _calibrators(sets[name] or {})
-                       or _calibrators(model)}
-                for name in sorted(sets, key=lambda n: (n != first, n))}
-    return {str(model.get("feature_set", "default")): {
-        "pipeline": OnboardPipeline.from_model(model),
-        "operating_points": model.get("operating_points") or {},
-        "calibrators": _calibrators(model)}}
-
-
-def _calibrators(part: dict) -> dict:
-    """``{engine: {tier: IsotonicCalibrator}}`` of one model part's ``calibrators``."""
-    return {e: {str(t): IsotonicCalibrator.from_dict(d) for t, d in by_tier.items()}
-            for e, by_tier in (part.get("calibrators") or {}).items()}
+    model = check_model(model)
+    first = model.default_feature_set
+    return {name: {"pipeline": OnboardPipeline.from_model(model, feature_set=name),
+                   "operating_points": {t: {s: op.to_dict() for s, op in by.items()}
+                                        for t, by in part.operating_points.items()},
+                   "calibrators": {e: {t: IsotonicCalibrator.from_dict(c)
+                                       for t, c in by_tier.items()}
+                                   for e, by_tier in part.calibrators.items()}}
+            for name, part in sorted(model.feature_sets.items(),
+                                     key=lambda kv: (kv[0] != first, kv[0]))}
 
 
 def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Path, *,
@@ -224,7 +217,7 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
                     "frames_per_tier": {str(t): sum(f.tier == t for f in nominal)
                                         for t in TIERS}},
         "model": {"path": str(Path(model_path).resolve()),
-                  "provenance": model.get("provenance", {})},
+                  "provenance": dict(model.provenance)},
         "engines": engines_metrics,
         "engines_by_feature_set": engines_by_set,
         "agreement": agreement_stats(nominal),

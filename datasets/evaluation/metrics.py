@@ -28,6 +28,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from landsafe.fusion.model_schema import CalibratorModel
+
 __all__ = [
     "FALSE_SAFE_THRESHOLD",
     "MIN_CLASS_CELLS",
@@ -310,13 +312,15 @@ class IsotonicCalibrator:
         return {"x": self.x_.tolist(), "y": self.y_.tolist(), "n_fit": self.n_fit_}
 
     @classmethod
-    def from_dict(cls, d: dict) -> IsotonicCalibrator:
+    def from_dict(cls, d) -> IsotonicCalibrator:
+        """A calibrator from its validated breakpoints
+        (:class:`~landsafe.fusion.model_schema.CalibratorModel`, or their dict: x strictly
+        increasing, y in [0, 1] non-decreasing, equal lengths; ConfigError otherwise)."""
+        m = CalibratorModel.check(d, source="calibrator")
         self = cls()
-        x = np.asarray(d["x"], dtype=float)
-        y = np.asarray(d["y"], dtype=float)
-        if x.ndim != 1 or x.shape != y.shape or x.size == 0 or np.any(np.diff(x) < 0):
-            raise ValueError("calibrator: x and y must be equal-length 1-D, x non-decreasing")
-        self.x_, self.y_, self.n_fit_ = x, y, int(d.get("n_fit", 0))
+        self.x_ = np.asarray(m.x, dtype=float)
+        self.y_ = np.asarray(m.y, dtype=float)
+        self.n_fit_ = int(m.n_fit)
         return self
 
 

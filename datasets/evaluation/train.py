@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -56,17 +56,18 @@ __all__ = ["TARGET_FALSE_SAFE", "load_calibrators", "load_operating_points", "op
 TARGET_FALSE_SAFE = 0.01
 
 
-def load_calibrators(model: Mapping, feature_set: str | None = None) -> dict:
+def load_calibrators(model, feature_set: str | None = None) -> dict:
     """``{score: {tier (str): IsotonicCalibrator}}`` of one feature set (None: the default)."""
     _, part = feature_set_model(model, feature_set)
     return {e: {t: IsotonicCalibrator.from_dict(d) for t, d in by_tier.items()}
-            for e, by_tier in (part.get("calibrators") or {}).items()}
+            for e, by_tier in part.calibrators.items()}
 
 
-def load_operating_points(model: Mapping, feature_set: str | None = None) -> dict:
+def load_operating_points(model, feature_set: str | None = None) -> dict:
     """``{tier (str): {score: operating point}}`` of one feature set (None: the default)."""
     _, part = feature_set_model(model, feature_set)
-    return {t: dict(v) for t, v in part["operating_points"].items()}
+    return {t: {s: op.to_dict() for s, op in by.items()}
+            for t, by in part.operating_points.items()}
 
 
 def operating_point(scores, safe, target: float = TARGET_FALSE_SAFE) -> dict:

@@ -223,7 +223,10 @@ def test_chance_flag_from_the_interval(rng):
 
 
 def test_model_feature_sets_default_first_with_their_thresholds(monkeypatch):
+    from _evaluation_helpers import untrained_model
+
     from landsafe.datasets.evaluation import evaluate as E
+    from landsafe.terrain.config import ConfigError
 
     made = []
 
@@ -233,19 +236,22 @@ def test_model_feature_sets_default_first_with_their_thresholds(monkeypatch):
 
     monkeypatch.setattr(E.OnboardPipeline, "from_model", staticmethod(fake_from_model))
     cal = {"fuzzy": {"3": {"x": [0.0, 1.0], "y": [0.2, 0.9], "n_fit": 5}}}
-    ops = {"3": {"fuzzy": {"threshold": 0.8}}}
-    model = {"calibrators": cal, "feature_sets": {
-        "paper": {"operating_points": {}},
-        "landsafe": {"operating_points": ops, "calibrators": {}}}}
+    ops = {"3": {"fuzzy": {"threshold": 0.8, "target_false_safe": 0.01,
+                           "val_false_safe": 0.0, "val_safe_kept": 0.5}}}
+    model = untrained_model(("paper", "landsafe"))
+    model["default_feature_set"] = "landsafe"
+    model["feature_sets"]["landsafe"]["operating_points"] = ops
+    model["feature_sets"]["paper"]["calibrators"] = cal
     sets = E.model_feature_sets(model)
     assert list(sets) == ["landsafe", "paper"]  # the default set first
+    assert made == ["landsafe", "paper"]
     assert sets["landsafe"]["pipeline"] == "pipeline:landsafe"
     assert sets["landsafe"]["operating_points"] == ops
-    assert sets["paper"]["calibrators"]["fuzzy"]["3"].y_.tolist() == [0.2, 0.9]  # fallback
-    made.clear()
-    one = E.model_feature_sets({"calibrators": cal})  # a model of one pipeline
-    assert list(one) == ["default"] and made == [None]
-    assert one["default"]["operating_points"] == {}
+    assert sets["landsafe"]["calibrators"] == {} and sets["paper"]["operating_points"] == {}
+    assert sets["paper"]["calibrators"]["fuzzy"]["3"].y_.tolist() == [0.2, 0.9]
+    # calibrators belong to a feature set: one at the top level is an unknown key
+    with pytest.raises(ConfigError, match="^model: calibrators: .*unknown key"):
+        E.model_feature_sets({**model, "calibrators": cal})
 
 
 class _Sample:

@@ -123,22 +123,29 @@ def _broken(edit):
 
 
 @pytest.mark.parametrize(("edit", "match"), [
-    (lambda m: m.update(schema_version=1), "schema_version"),
-    (lambda m: m.pop("feature_sets"), "feature_sets missing"),
-    (lambda m: m.update(feature_sets={}), "feature_sets missing or empty"),
+    (lambda m: m.update(schema_version=1), "^model: schema_version: 1: expected 2$"),
+    (lambda m: m.pop("feature_sets"), "^model: feature_sets: missing"),
+    (lambda m: m.update(feature_sets={}), r"^model: feature_sets: \{\}: expected at least 1"),
     (lambda m: m["feature_sets"].update(table3=m["feature_sets"]["paper"]),
-     "feature_sets.table3: unknown feature set"),
-    (lambda m: m["feature_sets"]["paper"].pop("ceiling"), r"feature_sets.paper: missing .*ceiling"),
-    (lambda m: m["feature_sets"].update(paper=[1, 2]), "feature_sets.paper: expected an object"),
-    (lambda m: m["feature_sets"]["paper"].update(fuzzy=None), "paper.fuzzy: expected an object"),
-    (lambda m: m["feature_sets"]["paper"].update(ceiling="abc"), "paper.ceiling: expected"),
+     "^model: feature_sets.table3 \\(key\\): \"table3\": expected 'paper' or 'landsafe'"),
+    (lambda m: m["feature_sets"]["paper"].pop("ceiling"),
+     "^model: feature_sets.paper.ceiling: missing"),
+    (lambda m: m["feature_sets"].update(paper=[1, 2]),
+     r"^model: feature_sets.paper: \[1, 2\]: expected a JSON object$"),
+    (lambda m: m["feature_sets"]["paper"].update(fuzzy=None),
+     "^model: feature_sets.paper.fuzzy: null: expected a JSON object$"),
+    (lambda m: m["feature_sets"]["paper"].update(ceiling="abc"),
+     "^model: feature_sets.paper.ceiling: \"abc\": expected a JSON object$"),
     (lambda m: m["feature_sets"]["landsafe"]["operating_points"]["3"]["veto"].update(
-        threshold=float("nan")), "operating_points.3.veto.threshold"),
+        threshold=float("nan")),
+     "^model: feature_sets.landsafe.operating_points.3.veto.threshold: NaN: expected a finite"),
     (lambda m: m["feature_sets"]["landsafe"]["operating_points"].update({"4": {}}),
-     "operating_points.4"),
+     "^model: feature_sets.landsafe.operating_points.4 \\(key\\): \"4\": expected '1'"),
     (lambda m: m["feature_sets"]["landsafe"]["operating_points"]["3"].update(best={}),
-     "operating_points.3.best: unknown score"),
-    (lambda m: m.update(default_feature_set="table3"), "default_feature_set 'table3'"),
+     "^model: feature_sets.landsafe.operating_points.3.best \\(key\\): \"best\": expected "
+     "'fuzzy'"),
+    (lambda m: m.update(default_feature_set="table3"),
+     "^model: default_feature_set: \"table3\": expected 'paper' or 'landsafe'$"),
 ])
 def test_check_model_rejects_malformed_feature_sets(edit, match):
     with pytest.raises(ConfigError, match=match):

@@ -36,11 +36,13 @@ def test_missing_invalid_and_wrong_schema_files_raise_config_error(load, tmp_pat
         load(junk)
     other = tmp_path / "other.json"
     other.write_text(json.dumps({"schema": "landsafe.something", "schema_version": 1}))
-    with pytest.raises(ConfigError, match="schema 'landsafe.something' is not allowed"):
+    with pytest.raises(ConfigError, match=r'other\.json: schema: "landsafe\.something": '
+                                          r"expected 'landsafe\.fusion\."):
         load(other)
     listing = tmp_path / "list.json"
     listing.write_text("[1, 2]")
-    with pytest.raises(ConfigError, match="expected a JSON object"):
+    with pytest.raises(ConfigError, match=r"list\.json: \(top level\): \[1, 2\]: expected a "
+                                          "JSON object"):
         load(listing)
 
 
@@ -49,5 +51,5 @@ def test_wrong_version_names_the_file(rng, tmp_path):
     data = json.loads(path.read_text())
     data["schema_version"] = 7
     path.write_text(json.dumps(data))
-    with pytest.raises(ConfigError, match=r"lf\.json: schema_version 7 is not allowed"):
+    with pytest.raises(ConfigError, match=r"lf\.json: schema_version: 7: expected 1"):
         LearnedFusion.load(path)
