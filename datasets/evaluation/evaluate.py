@@ -23,8 +23,10 @@ Outputs in ``RESULTS/``:
     paper's claims, the fault runs and the figures read;
   - sensor-fault runs, the evidential engine under failed sensors, sensor
     agreement, timings, detector quality, registration error (default feature set),
-    the claims of the paper checked, and the list of figures. Undefined values are
-    ``null``; what the evaluation had to do without is listed under ``warnings``.
+    the claims of the paper checked, and the list of figures with the SHA-256 of
+    each (``figure_sha256``: ``report`` embeds only files with that checksum).
+    Undefined values are ``null``; what the evaluation had to do without is listed
+    under ``warnings``. The file's schema: :mod:`landsafe.datasets.metrics_schema`.
 * ``frames/<feature set>/<sample>.npz``: the per-frame score grids of every engine,
   the targets, the ``observed`` mask and the evidential ``m_theta``.
 * ``figures/*.png`` (default feature set).
@@ -64,6 +66,7 @@ from landsafe.datasets.evaluation.metrics import (
 )
 from landsafe.datasets.evaluation.results import (
     LABEL_SETS,
+    figure_checksums,
     frame_result,
     sample_targets,
     save_frame,
@@ -77,6 +80,7 @@ from landsafe.datasets.evaluation.truth_scores import (
     score_detectors,
     summarise_detector_scores,
 )
+from landsafe.datasets.metrics_schema import METRICS_SCHEMA, METRICS_VERSION
 from landsafe.datasets.progress import progress_bar
 from landsafe.datasets.reader import open_dataset
 from landsafe.fusion.model import check_model, load_model
@@ -198,7 +202,7 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
     label_sets = [k for k in LABEL_SETS if any(k in f.targets for f in nominal)]
     boot = {**BOOTSTRAP, "n": int(n_boot), "seed": int(seed)}
     metrics: dict = {
-        "schema": "landsafe.metrics", "schema_version": 2,
+        "schema": METRICS_SCHEMA, "schema_version": METRICS_VERSION,
         "evaluation": {
             "feature_sets": list(sets), "default_feature_set": default_set,
             "label_sets": label_sets, "headline_label_set": "pose",
@@ -247,6 +251,7 @@ def evaluate(dataset_dir: str | Path, model_path: str | Path, out_dir: str | Pat
             "Headline AUC per tier: mean of within-frame ROC-AUCs (unsafe positive), pose-"
             "consistent labels, one marker per feature set, bars = 95 % bootstrap interval "
             "over test terrains; dotted line = chance.")
+        metrics["figure_sha256"] = figure_checksums(out_dir, metrics["figures"])
     if notes:
         metrics["warnings"] = list(dict.fromkeys(notes))
     metrics["claims"] = check_claims(json_safe(metrics))

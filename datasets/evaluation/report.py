@@ -13,12 +13,16 @@ Spearman) of every feature set, the pooled metrics, and the paper's claims as
 from __future__ import annotations
 
 import base64
+import errno
+import hashlib
 import html
-import json
 import math
+import os
+import stat
 from pathlib import Path
 
 from landsafe.datasets.evaluation.claims import as_number, chance_findings, check_claims, lookup
+from landsafe.datasets.metrics_schema import METRICS_VERSION, MetricsFile, read_metrics
 from landsafe.fusion.names import SCORES, TIER_KEYS, TIER_SENSORS
 from landsafe.terrain.config import LandsafeError
 from landsafe.terrain.fileio import atomic_write_text
@@ -55,16 +59,54 @@ TABLE_COLUMNS = (
 
 
 def load_metrics(results_dir: str | Path) -> dict:
-    """Read ``RESULTS/metrics.json``; a clear error when it is missing or not ours."""
+    """Read and validate ``RESULTS/metrics.json`` (:mod:`landsafe.datasets.metrics_schema`).
+
+    Raises
+    ------
+    LandsafeError
+        One line: no metrics.json, or the file's first problem (``<file>: <key path>:
+        <value>: <expected>``).
+    """
     path = Path(results_dir) / "metrics.json"
     if not path.is_file():
         raise LandsafeError(f"{path}: no metrics.json; run `landsafe evaluate` first")
+    data, _ = read_metrics(path)
+    return data
+
+
+def _figure_bytes(results_dir: Path, name: str, rel: str, sha256: str | None,
+                  source: str) -> bytes | None:
+    """The bytes of figure ``rel`` if it is the file the evaluation wrote; None if it is gone.
+
+    The path is ``figures/<name>.png`` (the schema's pattern); the figures folder and
+    the file must not be symbolic links, and the bytes read must have the SHA-256 the
+    evaluation recorded. Anything else is a LandsafeError naming the figure.
+    """
+    figdir = results_dir / "figures"
+    where = f"{source}: figures.{name}: {rel!r}"
+    if figdir.is_symlink():
+        raise LandsafeError(f"{where}: {figdir} is a symbolic link; expected the folder the "
+                            "evaluation wrote")
+    path = figdir / Path(rel).name  # a plain name (the schema): inside figures/, not a link
     try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise LandsafeError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or "engines" not in data:
-        raise LandsafeError(f"{path}: no 'engines' table; not a landsafe metrics file")
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise LandsafeError(f"{where}: a symbolic link; expected the file the evaluation "
+                                "wrote") from None
+        raise LandsafeError(f"{where}: cannot read ({exc.strerror})") from None
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+            raise LandsafeError(f"{where}: not a file; expected the figure the evaluation "
+                                "wrote")
+        data = fh.read()
+    got = hashlib.sha256(data).hexdigest()
+    if got != sha256:
+        raise LandsafeError(f"{source}: figure_sha256.{name}: {sha256!r}: {path} now has SHA-256 "
+                            f"{got}; expected the file the evaluation wrote (re-run `landsafe "
+                            "evaluate`)")
     return data
 
 
@@ -303,15 +345,22 @@ def _verdict_class(v: str) -> str:
 def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dict:
     """Write ``report.html`` (self-contained) and ``report.md`` into ``results_dir``.
 
-    Figures are the PNGs listed in ``metrics["figures"]`` (name -> path relative
-    to the results folder), in that order; missing files are reported, not fatal.
+    Figures are the PNGs listed in ``metrics["figures"]`` (name -> ``figures/<name>.png``
+    in the results folder), in that order, each embedded only if it is the file the
+    evaluation wrote (its SHA-256 in ``figure_sha256``; no symbolic links): a changed
+    or linked figure is a LandsafeError; a missing one is reported, not fatal.
 
     Returns
     -------
     dict with ``html``, ``markdown`` (paths), ``claims`` and ``figures`` (embedded names).
     """
     results_dir = Path(results_dir)
-    metrics = metrics if metrics is not None else load_metrics(results_dir)
+    source = str(results_dir / "metrics.json")
+    if metrics is None:
+        metrics = load_metrics(results_dir)
+    else:
+        MetricsFile.check(metrics, source="metrics")
+        source = "metrics"
     claims = check_claims(metrics)
     header, rows = metrics_table(metrics)
     figures = metrics.get("figures") or {}
@@ -416,15 +465,23 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
             f"<li>{html.escape(w)}</li>" for w in metrics["warnings"]) + "</ul>")
         md += ["## Warnings", "", *(f"- {w}" for w in metrics["warnings"]), ""]
     embedded, missing = [], []
+    checksums = metrics.get("figure_sha256") or {}
     parts.append("<h2>Figures</h2>")
     md += ["## Figures", ""]
+    if figures and metrics.get("schema_version", METRICS_VERSION) < 3:
+        note = ("Figures not embedded: this metrics.json (schema version "
+                f"{metrics.get('schema_version')}) records no figure checksums; re-run "
+                "`landsafe evaluate` to embed them.")
+        parts.append(f"<p>{html.escape(note)}</p>")
+        md += [note, ""]
+        figures = {}
     for name, rel in figures.items():
-        p = results_dir / rel
+        data = _figure_bytes(results_dir, name, rel, checksums.get(name), source)
         cap = captions.get(name, name)
-        if not p.is_file():
+        if data is None:
             missing.append(rel)
             continue
-        b64 = base64.b64encode(p.read_bytes()).decode("ascii")
+        b64 = base64.b64encode(data).decode("ascii")
         parts.append(f"<figure id='{html.escape(name)}'><img alt='{html.escape(name)}' "
                      f"src='data:image/png;base64,{b64}'><figcaption>{html.escape(cap)}"
                      "</figcaption></figure>")

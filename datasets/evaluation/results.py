@@ -4,12 +4,15 @@
 * :func:`label_targets`: what a frame is scored against, from one label set of a
   sample (pose-consistent ``labels`` or terrain-fixed ``labels_terrain``);
 * ``frames/<sample>.npz``: :func:`save_frame` / :func:`load_frame`;
-* ``metrics.json``: :func:`write_metrics` (NaN written as ``null``);
+* ``metrics.json``: :func:`write_metrics` (NaN written as ``null``; its schema:
+  :mod:`landsafe.datasets.metrics_schema`), :func:`figure_checksums` (the SHA-256
+  of every figure written, so ``report`` embeds only those);
 * :func:`timing_summary`: the per-stage times of the frames, for ``metrics.json``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections import defaultdict
@@ -22,8 +25,8 @@ from landsafe.datasets.evaluation.targets import AREA_UNSAFE_THRESHOLD, cell_tar
 from landsafe.terrain.fileio import atomic_path, atomic_write_text, json_safe
 from landsafe.terrain.tables import CAUSES
 
-__all__ = ["LABEL_SETS", "FrameResult", "label_targets", "sample_targets", "frame_result",
-           "save_frame", "load_frame", "timing_summary", "write_metrics"]
+__all__ = ["LABEL_SETS", "FrameResult", "figure_checksums", "label_targets", "sample_targets",
+           "frame_result", "save_frame", "load_frame", "timing_summary", "write_metrics"]
 
 #: Label sets of a sample: pose-consistent (the headline) and terrain-fixed, by attribute.
 LABEL_SETS = {"pose": "labels", "terrain": "labels_terrain"}
@@ -216,6 +219,12 @@ def timing_summary(frames: list[FrameResult]) -> dict:
             acc[k].append(v)
     return {k: {"median_s": float(np.median(v)), "mean_s": float(np.mean(v)), "n": len(v)}
             for k, v in acc.items()}
+
+
+def figure_checksums(out_dir: str | Path, figures: dict) -> dict:
+    """``{name: SHA-256 hex}`` of each figure (path relative to ``out_dir``) as written now."""
+    return {name: hashlib.sha256((Path(out_dir) / rel).read_bytes()).hexdigest()
+            for name, rel in figures.items()}
 
 
 def write_metrics(out_dir: str | Path, metrics: dict) -> Path:

@@ -18,11 +18,13 @@ from landsafe.datasets.evaluation.claims import check_claims
 from landsafe.datasets.evaluation.faults import evidential_fault_summary, fault_summary
 from landsafe.datasets.evaluation.results import (
     FrameResult,
+    figure_checksums,
     label_targets,
     load_frame,
     save_frame,
     write_metrics,
 )
+from landsafe.datasets.metrics_schema import METRICS_SCHEMA, METRICS_VERSION
 from landsafe.fusion.names import SCORES, TIER_KEYS
 from landsafe.terrain.fileio import json_safe
 
@@ -194,7 +196,9 @@ def synthetic_results(tmp_path_factory):
                          targets=fr.targets) for fr in frames]
     hl = {"landsafe": {"pose": headline(other)}, "paper": {"pose": headline(frames)}}
     figs["headline_auc"] = Fg.figure_headline(out / "figures" / "headline.png", headline=hl)
-    metrics = {"engines": agg, "figures": {k: str(p.relative_to(out)) for k, p in figs.items()},
+    rel = {k: str(p.relative_to(out)) for k, p in figs.items()}
+    metrics = {"schema": METRICS_SCHEMA, "schema_version": METRICS_VERSION, "engines": agg,
+               "figures": rel, "figure_sha256": figure_checksums(out, rel),
                "dataset": {"name": "synthetic"}, "headline": hl}
     write_metrics(out, metrics)
     return out, metrics
@@ -258,7 +262,11 @@ def test_load_metrics_errors(tmp_path):
     with pytest.raises(LandsafeError, match="run `landsafe evaluate` first"):
         R.load_metrics(tmp_path)
     (tmp_path / "metrics.json").write_text("{}")
-    with pytest.raises(LandsafeError, match="no 'engines'"):
+    with pytest.raises(LandsafeError, match=r"metrics\.json: schema: missing"):
+        R.load_metrics(tmp_path)
+    (tmp_path / "metrics.json").write_text(json.dumps({"schema": METRICS_SCHEMA,
+                                                       "schema_version": METRICS_VERSION}))
+    with pytest.raises(LandsafeError, match=r"metrics\.json: engines: missing"):
         R.load_metrics(tmp_path)
 
 
