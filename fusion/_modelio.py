@@ -161,7 +161,7 @@ def _first_bad(node, loc=()):
 def _depth_exceeds(text: str, limit: int) -> int | None:
     """The offset where the nesting of arrays / objects passes ``limit``, or None."""
     depth = 0
-    stripped = _STRING.sub('""', text)
+    stripped = _STRING.sub(lambda m: " " * len(m.group()), text)  # offsets kept
     for m in _BRACKET.finditer(stripped):
         if m.group() in "[{":
             depth += 1

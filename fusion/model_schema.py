@@ -20,7 +20,8 @@ What is checked beyond types:
 * Calibrators: x strictly increasing, y in [0, 1] and non-decreasing (a
   calibrator is monotone), as many y as x.
 * Fuzzy: membership breakpoints finite and non-decreasing, as many as the labels
-  need; the defuzzifier's resolution in [2, 100 000]; veto safeties in [0, 1].
+  need, the labels those of the shipped table (the rule tables are written in
+  them); the defuzzifier's resolution in [2, 100 000]; veto safeties in [0, 1].
 * Evidential reliabilities in [0, 1]; fusion weights finite, >= 0, not all 0;
   learned fusion coefficients finite and >= 0 (as fitted), one per known engine.
 * Unknown keys are refused everywhere (a schema-versioned file: a misspelt key
@@ -34,12 +35,14 @@ landsafe.datasets.schema --write``).
 
 from __future__ import annotations
 
+import functools
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from landsafe.fusion._modelio import FieldProblem, describe, read_json_file
-from landsafe.fusion.membership import INPUT_VARIABLES, LANDER_SCALES
+from landsafe.fusion.membership import INPUT_VARIABLES, LANDER_SCALES, load_membership
 from landsafe.fusion.names import (
     ALL_FEATURES,
     BOOLEAN_FEATURES,
@@ -183,7 +186,7 @@ class BernoulliParams(_Schema):
 class Transform(_Schema):
     kind: Literal["log1p"]
     scale: Positive = Field(description="log1p(max(x, 0) / scale)")
-    skew: float | None = None
+    skew: float = None
 
 
 def _raise(loc, value, expected):
@@ -263,6 +266,17 @@ class BayesTierModel(_Schema):
                 if f not in need:
                     raise FieldProblem((section, f), have[f].to_dict(),
                                        f"not a used {k} feature of this tier {need}")
+        for f, g in self.gaussian.items():
+            (t0, t1), (v0, v1) = g.theta, g.var
+            with np.errstate(all="ignore"):  # the log-odds terms the engine computes
+                terms = np.array([1.0 / v0, 1.0 / v1, t0 / v0, t1 / v1, t0 * t0 / v0,
+                                  t1 * t1 / v1, np.log(v1 / v0)])
+            if not np.isfinite(terms[[0, 1, 6]]).all():
+                raise FieldProblem(("gaussian", f, "var"), g.var, "expected variances whose "
+                                   "log-likelihood ratio is finite (1/var overflows)")
+            if not np.isfinite(terms).all():
+                raise FieldProblem(("gaussian", f, "theta"), g.theta, "expected means whose "
+                                   "log-likelihood ratio is finite (mean^2/var overflows)")
         for f in self.transforms:
             if f not in self.gaussian:
                 raise FieldProblem(("transforms", f), self.transforms[f].to_dict(),
@@ -301,18 +315,18 @@ class TieredBayesModel(_Schema):
 class Variable(_Schema):
     """One linguistic variable: a Ruspini partition of trapezoids (or a Boolean one)."""
 
-    unit: Text | None = None
-    scale: Name | None = Field(default=None, description="'1', a lander limit or a key of "
-                                                         "scales: the points' multiplier")
+    unit: Text = None
+    scale: Name = Field(default=None, description="'1' (absent: 1), a lander limit or a key of "
+                                                  "scales: the points' multiplier")
     labels: Annotated[list[Name], Field(min_length=2, max_length=MAX_LABELS),
                       AfterValidator(_unique)]
-    points: Breakpoints | None = Field(default=None, description="2 (labels - 1) breakpoints, "
-                                                                 "non-decreasing")
-    boolean: bool | None = None
-    mode: Literal["absolute", "quantile", "frame_quantile"] | None = None
+    points: Breakpoints = Field(default=None, description="2 (labels - 1) breakpoints, "
+                                                          "non-decreasing")
+    boolean: bool = None
+    mode: Literal["absolute", "quantile", "frame_quantile"] = None
     quantiles: Annotated[list[Probability], Field(max_length=2 * MAX_LABELS),
-                         AfterValidator(lambda v: _non_decreasing(v, "quantiles"))] | None = None
-    reason: Text | None = None
+                         AfterValidator(lambda v: _non_decreasing(v, "quantiles"))] = None
+    reason: Text = None
 
     @model_validator(mode="after")
     def _points(self):
@@ -349,9 +363,15 @@ class Outputs(_Schema):
 
 
 class VetoTable(_Schema):
-    reason: Text | None = None
+    reason: Text = None
     features: dict[FeatureName, Name] = Field(description="feature -> its variable")
     safety: dict[Name, Annotated[list[Probability], Field(min_length=2, max_length=MAX_LABELS)]]
+
+
+@functools.cache
+def _shipped_membership() -> dict:
+    """``fusion/data/membership.toml``: the label vocabulary the rule tables are written in."""
+    return load_membership()
 
 
 class Membership(_Schema):
@@ -361,7 +381,7 @@ class Membership(_Schema):
     __pydantic_extra__: dict[Name, Variable]
     scales: dict[Name, Positive] = Field(default_factory=dict)
     outputs: Outputs
-    veto: VetoTable | None = None
+    veto: VetoTable = None
 
     def variables(self) -> dict:
         return dict(self.__pydantic_extra__ or {})
@@ -373,6 +393,17 @@ class Membership(_Schema):
             if name not in variables:
                 raise FieldProblem((name,), MISSING, "expected this membership variable (the "
                                                      "engines read it)")
+        shipped = _shipped_membership()
+        for name, v in variables.items():
+            want = (shipped.get(name) or {}).get("labels")
+            if want is not None and v.labels != want:
+                raise FieldProblem((name, "labels"), v.labels, f"expected {want} (the labels "
+                                                               "the rule tables use)")
+        for kind in ("safety", "certainty"):
+            have, want = list(getattr(self.outputs, kind)), list(shipped["outputs"][kind])
+            if sorted(have) != sorted(want):
+                raise FieldProblem(("outputs", kind), have, f"expected the labels {want} (the "
+                                                            "rule tables' consequents)")
         allowed = {"1", *LANDER_SCALES, *self.scales}
         for name, v in variables.items():
             if v.scale is not None and v.scale not in allowed:
@@ -439,6 +470,9 @@ class FuzzyModel(_Schema):
             raise FieldProblem(("camera_points",), self.camera_points,
                                f"expected {n} breakpoints (camera_roughness has "
                                f"{len(cam.labels)} labels)")
+        if self.camera_mode == "frame_quantile" and cam.quantiles is None:
+            raise FieldProblem(("membership", "camera_roughness", "quantiles"), MISSING,
+                               "expected the quantiles of camera_mode 'frame_quantile'")
         if self.camera_mode == "quantile" and self.camera_points is None:
             raise FieldProblem(("camera_points",), None, f"expected {n} fitted breakpoints "
                                                          "(camera_mode 'quantile')")
@@ -562,9 +596,9 @@ class OperatingPointModel(_Schema):
     target_false_safe: Probability
     val_false_safe: Probability
     val_safe_kept: Probability
-    val_cells: Count | None = None
-    val_unsafe: Count | None = None
-    cells: Literal["assessable", "observed"] | None = None
+    val_cells: Count = None
+    val_unsafe: Count = None
+    cells: Literal["assessable", "observed"] = None
 
 
 class FeatureSetModel(_Schema):
