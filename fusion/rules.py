@@ -130,13 +130,15 @@ class RuleTable:
         raise ConfigError(f"defuzz: {defuzz!r} is not allowed; expected 'weighted' or "
                           "'centroid'")
 
-    def _centroid(self, fire, resolution: int, chunk: int = 16384) -> np.ndarray:
+    def _centroid(self, fire, resolution: int, chunk: int | None = None) -> np.ndarray:
         """Mamdani centroid: labels aggregated by max, clipped by min, centroid.
 
         Follows scikit-fuzzy's control system exactly: the output sets are sampled
         on ``resolution`` points of [0, 1]; the universe is refined with the points
         where each sampled set crosses its cut level; the aggregate is integrated
-        as piecewise linear between those points.
+        as piecewise linear between those points. Cells are done in chunks of at most
+        16384 and of about 2^21 universe samples (16 MB per array), so a fine
+        ``resolution`` costs time, not memory.
         """
         act: dict = {}
         for r, f in zip(self.rules, fire, strict=True):
@@ -147,6 +149,8 @@ class RuleTable:
                          for k in labels], axis=1)
         x = np.linspace(0.0, 1.0, int(resolution))
         mfs = np.stack([triangle(x, *self.outputs[k]["mf"]) for k in labels])
+        if chunk is None:
+            chunk = int(min(16384, max(1, 2**21 // (x.size + 2 * len(labels)))))
         out = np.empty(cuts.shape[0])
         for i0 in range(0, cuts.shape[0], chunk):
             out[i0:i0 + chunk] = _centroid_rows(x, mfs, cuts[i0:i0 + chunk])
