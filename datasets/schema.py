@@ -12,9 +12,13 @@ The JSON Schema (draft 2020-12) generated from it ships with the package as
 ``jsonschema`` library, which knows nothing of this model. Regenerate the file
 after changing the model (a test fails while they differ)::
 
-    python -m landsafe.datasets.schema --write     # rewrite the shipped file
-    python -m landsafe.datasets.schema --check     # exit 1 if it is stale
-    python -m landsafe.datasets.schema             # print the schema
+    python -m landsafe.datasets.schema --write     # rewrite the shipped files
+    python -m landsafe.datasets.schema --check     # exit 1 if one is stale
+    python -m landsafe.datasets.schema             # print meta.json's schema
+
+The same commands write and check the model file's schema
+(``model.schema.json``, :mod:`landsafe.fusion.model_schema`) and
+``metrics.json``'s (``metrics.schema.json``, :mod:`landsafe.datasets.metrics_schema`).
 
 Units of keys without a unit suffix (kept as they are, the onboard chain reads
 them): ``onboard.altitude`` m, ``onboard.time`` s, ``onboard.angular_rate``
@@ -35,8 +39,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from landsafe.datasets.conventions import SCHEMA_VERSION
 from landsafe.terrain.tables import SENSORS
 
-__all__ = ["SampleMeta", "SCHEMA_FILE", "json_schema", "schema_text", "shipped_schema_path",
-           "main"]
+__all__ = ["SampleMeta", "SCHEMA_FILE", "SCHEMA_FILES", "json_schema", "schema_text",
+           "schema_texts", "shipped_schema_path", "main"]
 
 #: File name of the shipped schema, in ``landsafe/datasets/schemas/``.
 SCHEMA_FILE = "sample-meta.schema.json"
@@ -198,34 +202,60 @@ def schema_text() -> str:
     return json.dumps(json_schema(), indent=1, sort_keys=True, ensure_ascii=False) + "\n"
 
 
-def shipped_schema_path() -> Path:
-    """Where the shipped schema file is (in the installed package)."""
-    return Path(str(resources.files("landsafe.datasets") / "schemas" / SCHEMA_FILE))
+def shipped_schema_path(name: str = SCHEMA_FILE) -> Path:
+    """Where a shipped schema file is (in the installed package); default meta.json's."""
+    return Path(str(resources.files("landsafe.datasets") / "schemas" / name))
+
+
+def _model_schema() -> dict:
+    from landsafe.fusion.model_schema import model_json_schema
+
+    return model_json_schema()
+
+
+def _metrics_schema() -> dict:
+    from landsafe.datasets.metrics_schema import metrics_json_schema
+
+    return metrics_json_schema()
+
+
+#: Every shipped schema file and the function that makes it: meta.json (this module),
+#: the model file (landsafe.fusion.model_schema) and metrics.json
+#: (landsafe.datasets.metrics_schema), imported only when written or checked.
+SCHEMA_FILES = {SCHEMA_FILE: json_schema, "model.schema.json": _model_schema,
+                "metrics.schema.json": _metrics_schema}
+
+
+def schema_texts() -> dict[str, str]:
+    """``{file name: text}`` of every shipped schema (sorted keys, trailing newline)."""
+    return {name: json.dumps(make(), indent=1, sort_keys=True, ensure_ascii=False) + "\n"
+            for name, make in SCHEMA_FILES.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m landsafe.datasets.schema",
-                                description="the JSON Schema of a sample's meta.json")
+                                description="the JSON Schemas of meta.json, the model file "
+                                            "and metrics.json")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--write", action="store_true", help=f"rewrite the shipped {SCHEMA_FILE}")
-    g.add_argument("--check", action="store_true", help="exit 1 if the shipped file is stale")
+    g.add_argument("--write", action="store_true", help="rewrite the shipped schema files")
+    g.add_argument("--check", action="store_true", help="exit 1 if a shipped file is stale")
     args = p.parse_args(argv)
-    text = schema_text()
-    path = shipped_schema_path()
-    if args.write:
-        from landsafe.terrain.fileio import atomic_write_bytes
+    if not (args.write or args.check):
+        sys.stdout.write(schema_text())
+        return 0
+    stale = 0
+    for name, text in schema_texts().items():
+        path = shipped_schema_path(name)
+        if args.write:
+            from landsafe.terrain.fileio import atomic_write_bytes
 
-        atomic_write_bytes(path, text.encode("utf-8"))
-        print(path)
-    elif args.check:
-        current = path.read_text("utf-8") if path.exists() else ""
-        if current != text:
+            atomic_write_bytes(path, text.encode("utf-8"))
+            print(path)
+        elif (path.read_text("utf-8") if path.exists() else "") != text:
             print(f"{path}: stale; run python -m landsafe.datasets.schema --write",
                   file=sys.stderr)
-            return 1
-    else:
-        sys.stdout.write(text)
-    return 0
+            stale = 1
+    return stale
 
 
 if __name__ == "__main__":
