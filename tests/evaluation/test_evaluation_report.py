@@ -335,3 +335,148 @@ def test_report_states_chance_plainly(synthetic_results, tmp_path):
     text = R.format_table(good)
     assert "none: every headline AUC interval lies above 0.5" in text
     assert {c["id"]: c for c in check_claims(good)}["above_chance"]["verdict"] == "supported"
+
+
+# ------------------------------------------------- metrics.json at the boundary (probe S-5)
+def _results_copy(synthetic_results, tmp_path, edit=None):
+    """A copy of the synthetic results folder, its metrics.json edited by ``edit``."""
+    import shutil
+
+    src, _ = synthetic_results
+    out = tmp_path / "results"
+    shutil.copytree(src, out, ignore=shutil.ignore_patterns("report.*"))
+    if edit is not None:
+        m = json.loads((out / "metrics.json").read_text())
+        edit(m)
+        (out / "metrics.json").write_text(json.dumps(m))
+    return out
+
+
+def _report_refused(out, capsys) -> str:
+    from landsafe.datasets.cli import main
+
+    assert main(["report", str(out)]) == 2
+    cap = capsys.readouterr()
+    err = cap.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("landsafe: error: "), cap.err
+    assert "Traceback" not in cap.err
+    assert not (out / "report.html").exists() and not (out / "report.md").exists()
+    return err[0]
+
+
+def test_report_never_embeds_a_file_outside_the_results_figures(synthetic_results, tmp_path,
+                                                                 capsys):
+    secret = tmp_path / "outside" / "secret.txt"
+    secret.parent.mkdir()
+    secret.write_text("SECRET-123")
+    for rel in ("../outside/secret.txt", str(secret), "figures/../../outside/secret.txt",
+                "figures/../metrics.json"):
+        def edit(m, rel=rel):
+            m["figures"]["roc"] = rel
+
+        out = _results_copy(synthetic_results, tmp_path, edit)
+        line = _report_refused(out, capsys)
+        assert line.startswith(f"landsafe: error: {out / 'metrics.json'}: figures.roc: "), line
+        assert "figures/" in line  # what is expected: a plain name in figures/
+        for p in out.rglob("*"):
+            assert b"SECRET-123" not in p.read_bytes() if p.is_file() else True
+        import shutil
+
+        shutil.rmtree(out)
+
+
+def test_report_embeds_only_the_figures_evaluation_wrote(synthetic_results, tmp_path, capsys):
+    from landsafe.datasets.cli import main
+
+    secret = tmp_path / "outside.png"
+    secret.write_bytes(b"\x89PNG\r\n\x1a\nSECRET-PNG")
+    # a figure replaced by a link to an outside file, even one with the recorded checksum
+    out = _results_copy(synthetic_results, tmp_path)
+    m = json.loads((out / "metrics.json").read_text())
+    roc = out / m["figures"]["roc"]
+    secret.write_bytes(roc.read_bytes())
+    roc.unlink()
+    roc.symlink_to(secret)
+    line = _report_refused(out, capsys)
+    assert "figures.roc" in line and "symbolic link" in line
+    # the figures folder itself a link out of the results
+    import shutil
+
+    shutil.rmtree(out)
+    out = _results_copy(synthetic_results, tmp_path)
+    shutil.move(out / "figures", tmp_path / "elsewhere")
+    (out / "figures").symlink_to(tmp_path / "elsewhere")
+    assert "symbolic link" in _report_refused(out, capsys)
+    shutil.rmtree(out)
+    shutil.rmtree(tmp_path / "elsewhere")
+    # a figure whose bytes changed after the evaluation
+    out = _results_copy(synthetic_results, tmp_path)
+    (out / m["figures"]["histograms"]).write_bytes(b"\x89PNG\r\n\x1a\nnot the figure")
+    line = _report_refused(out, capsys)
+    assert line.startswith(f"landsafe: error: {out / 'metrics.json'}: figure_sha256."
+                           "histograms: "), line
+    # a missing figure is listed, not fatal (as before); the others are embedded
+    shutil.rmtree(out)
+    out = _results_copy(synthetic_results, tmp_path)
+    (out / m["figures"]["histograms"]).unlink()
+    assert main(["report", str(out)]) == 0
+    srcs = embedded_images((out / "report.html").read_text())
+    assert len(srcs) == len(m["figures"]) - 1
+    assert "Missing figures: figures/hist.png" in (out / "report.html").read_text()
+
+
+def test_a_schema_2_metrics_file_reports_without_its_unverified_figures(synthetic_results,
+                                                                         tmp_path, capsys):
+    from landsafe.datasets.cli import main
+
+    def edit(m):
+        m["schema_version"] = 2
+        del m["figure_sha256"]
+
+    out = _results_copy(synthetic_results, tmp_path, edit)
+    assert main(["report", str(out)]) == 0
+    html = (out / "report.html").read_text()
+    assert embedded_images(html) == []
+    assert "records no figure checksums" in html
+
+
+@pytest.mark.parametrize(("edit", "key", "what"), [
+    (lambda m: m.update(engines="x"), "engines", "expected a JSON object"),
+    (lambda m: m.update(engines={}), "engines", "expected at least 1 item"),
+    (lambda m: m["engines"].update(bogus=m["engines"]["fuzzy"]), "engines.bogus (key)",
+     "expected 'fuzzy'"),
+    (lambda m: m["engines"]["fuzzy"]["2"].update(roc_auc="0.9"), "engines.fuzzy.2.roc_auc",
+     "expected a number"),
+    (lambda m: m["engines"]["fuzzy"]["2"].update(roc_auc=1.5), "engines.fuzzy.2.roc_auc",
+     "less than or equal to 1"),
+    (lambda m: m["engines"]["fuzzy"]["2"].update(n_cells="many"), "engines.fuzzy.2.n_cells",
+     "expected an integer"),
+    (lambda m: m["engines"]["fuzzy"]["2"].update(roc_auc=math.nan),
+     "engines.fuzzy.2.roc_auc", "expected a finite number"),
+    (lambda m: m["headline"]["paper"]["pose"].update({"2": [1, 2]}), "headline.paper.pose.2",
+     "expected a JSON object"),
+    (lambda m: m.update(warnings=[5]), "warnings[0]", "expected a string"),
+    (lambda m: m.update(figures=["figures/roc.png"]), "figures", "expected a JSON object"),
+    (lambda m: m["figure_sha256"].pop("roc"), "figure_sha256.roc", "expected the SHA-256"),
+    (lambda m: m.update(schema="landsafe.model"), "schema", "expected 'landsafe.metrics'"),
+    (lambda m: m.update(unknown_section={}), "unknown_section", "unknown key"),
+])
+def test_a_malformed_metrics_file_is_one_line_naming_the_key(synthetic_results, tmp_path,
+                                                             capsys, edit, key, what):
+    out = _results_copy(synthetic_results, tmp_path, edit)
+    line = _report_refused(out, capsys)
+    assert line.startswith(f"landsafe: error: {out / 'metrics.json'}: {key}: "), line
+    assert what in line, line
+
+
+@pytest.mark.parametrize(("content", "what"), [
+    (b'{"schema": "\xff"}', "expected UTF-8"),
+    (bytes(range(256)), "expected UTF-8"),
+    (b"[" * 100_000 + b"]" * 100_000, "nesting deeper than"),
+    (b'{"schema": "landsafe.metrics", "schema": "landsafe.metrics"}', "duplicate key"),
+    (b"[]", "expected a JSON object"),
+])
+def test_a_damaged_metrics_file_is_one_line(tmp_path, capsys, content, what):
+    (tmp_path / "metrics.json").write_bytes(content)
+    line = _report_refused(tmp_path, capsys)
+    assert line.startswith(f"landsafe: error: {tmp_path / 'metrics.json'}: ") and what in line
