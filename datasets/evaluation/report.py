@@ -355,12 +355,11 @@ def write_report(results_dir: str | Path, *, metrics: dict | None = None) -> dic
     dict with ``html``, ``markdown`` (paths), ``claims`` and ``figures`` (embedded names).
     """
     results_dir = Path(results_dir)
-    source = str(results_dir / "metrics.json")
+    source = str(results_dir / "metrics.json")  # the figures are this folder's
     if metrics is None:
         metrics = load_metrics(results_dir)
     else:
         MetricsFile.check(metrics, source="metrics")
-        source = "metrics"
     claims = check_claims(metrics)
     header, rows = metrics_table(metrics)
     figures = metrics.get("figures") or {}
