@@ -59,7 +59,12 @@ from landsafe.fusion.membership import (
     load_membership,
     resolve_partition,
 )
-from landsafe.fusion.model_schema import FUZZY_SCHEMA, FUZZY_VERSION, FuzzyModel
+from landsafe.fusion.model_schema import (
+    FUZZY_SCHEMA,
+    FUZZY_VERSION,
+    MAX_RESOLUTION,
+    FuzzyModel,
+)
 from landsafe.fusion.names import (
     DEFAULT_FORM,
     FEATURE_CAUSE,
@@ -158,6 +163,9 @@ class FuzzyEngine:
         self.defuzz = defuzz
         self.rules = rules
         self.use_certainty = bool(use_certainty)
+        if isinstance(resolution, bool) or not 2 <= resolution <= MAX_RESOLUTION:
+            raise ConfigError(f"resolution: {resolution!r} is not allowed; expected an integer "
+                              f"in [2, {MAX_RESOLUTION}]")
         self.resolution = int(resolution)
         self.membership = load_membership(membership, overrides=membership_overrides)
         self.tables = load_rule_tables(variant=rules, membership=self.membership)

@@ -171,3 +171,11 @@ def test_the_centroid_defuzzifier_works_in_bounded_memory():
     fire = [rng.random(16) for _ in table.rules]
     np.testing.assert_array_equal(table._centroid(fire, 500, chunk=3),
                                   table._centroid(fire, 500, chunk=16384))
+
+
+@pytest.mark.parametrize("resolution", [0, 1, 2_000_000_000, True])
+def test_the_fuzzy_engine_refuses_a_resolution_it_cannot_sample(resolution):
+    """2e9 samples of the output universe asked for 14.9 GiB (probe TB-6)."""
+    with pytest.raises(ConfigError, match=rf"^resolution: {resolution!r} is not allowed; "
+                                          r"expected an integer in \[2, 100000\]$"):
+        FuzzyEngine(defuzz="centroid", resolution=resolution)
