@@ -24,9 +24,10 @@ pydantic and the onboard chain's names.
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from landsafe.fusion._modelio import FieldProblem, describe, read_json_file
 from landsafe.fusion.names import FEATURE_SETS, SCORES, SENSORS, TIER_KEYS
@@ -195,9 +196,16 @@ class Claim(_Open):
 
 
 EngineTable = dict[ScoreName, dict[TierKey, EngineTier]]
-FigurePath = Annotated[str, Field(pattern=FIGURE_PATTERN,
-                                  description="figures/<name>.png, relative to the results "
-                                              "folder")]
+def _figure_path(rel: str) -> str:
+    if not re.match(FIGURE_PATTERN, rel):
+        raise FieldProblem((), rel, "expected figures/<name>.png: a plain file name in the "
+                                    "results folder's figures/ (no '..', no absolute path)")
+    return rel
+
+
+FigurePath = Annotated[str, AfterValidator(_figure_path),
+                       Field(json_schema_extra={"pattern": FIGURE_PATTERN},
+                             description="figures/<name>.png, relative to the results folder")]
 Sha256 = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")]
 
 

@@ -115,6 +115,8 @@ def describe(exc, source: str) -> str:
     if kind == "extra_forbidden":
         return f"{source}: {key_path(loc)}: {short_value(value)}: unknown key (not in the " \
                "schema; a misspelt or edited file?)"
+    if kind == "string_pattern_mismatch":
+        msg = f"expected a string matching {(err.get('ctx') or {}).get('pattern')}"
     msg = _TYPES.get(kind) or _EXPECT.sub("expected ", msg.removeprefix("Value error, "))
     msg = msg.replace(" after validation", "")
     return f"{source}: {key_path(loc)}: {short_value(value)}: {msg}"
