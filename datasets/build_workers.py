@@ -39,7 +39,9 @@ import multiprocessing as mp
 import os
 import platform
 import queue as queue_mod
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections import Counter
@@ -70,6 +72,9 @@ _STATE: dict = {"renderers": {}, "events": None, "parent": None, "dask_setup": N
 _MMAP_THRESHOLD = 32 << 20
 _TRIM_THRESHOLD = 64 << 20
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt parameters (malloc.h)
+_PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
+#: Seconds between two looks at the driver where the kernel cannot signal its death.
+_WATCH_S = 0.5
 
 
 def render_threads(processes: int, cpus: int | None = None) -> int:
@@ -94,9 +99,45 @@ def _renderer(spec: str, recipe_map: dict):
     return cache[key]
 
 
-def _init_worker(events, threads: int) -> None:
+def _driver_alive() -> bool:
+    """Whether the build driver that started this pool worker still runs (True off the pool)."""
+    return _STATE["parent"] is None or os.getppid() == _STATE["parent"]
+
+
+def _watch_driver() -> None:
+    while True:
+        time.sleep(_WATCH_S)
+        if not _driver_alive():
+            os._exit(1)
+
+
+def _die_with_driver(driver: int) -> None:
+    """Make this pool worker die with the build driver ``driver`` (its pid), however it dies.
+
+    On Linux the kernel sends SIGKILL when the driver exits (``PR_SET_PDEATHSIG``);
+    elsewhere a thread looks every :data:`_WATCH_S` seconds. The driver may have
+    died before that was armed (a kill while this process was still importing: it
+    was then adopted by init or a subreaper), so the parent is compared with the
+    driver's pid, passed by the driver, once armed: ``os.getppid()`` read here would
+    already be the adopter's and never change.
+    """
+    _STATE["parent"] = driver
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if not armed:
+        threading.Thread(target=_watch_driver, name="landsafe-driver-watch", daemon=True).start()
+    if not _driver_alive():
+        os._exit(1)  # the driver died before the signal was armed
+
+
+def _init_worker(events, threads: int, driver: int) -> None:
+    _die_with_driver(driver)
     _STATE["events"] = events
-    _STATE["parent"] = os.getppid()
     os.environ.setdefault("LANDSAFE_RENDER_THREADS", str(threads))
 
 
@@ -173,7 +214,7 @@ def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
         _setup_dask_worker(dask_plan)
     results = []
     for td in tasks:
-        if _STATE["parent"] is not None and os.getppid() != _STATE["parent"]:
+        if not _driver_alive():
             os._exit(1)  # the build process died (killed): stop instead of racing a rerun
         task = SampleTask.from_dict(td)
         t0 = time.perf_counter()
@@ -183,6 +224,8 @@ def render_shard(tasks: list[dict], recipe_map: dict, renderer: str,
             data.meta["renderer"] = renderer  # the card names what really rendered it
             files = encode_sample(data)
             if out is not None:
+                if not _driver_alive():  # never commit outside the driver's lock
+                    os._exit(1)
                 commit_terrain_files(out, task.terrain_id, data.terrain_files)
                 digest = commit_sample(out, task.path, files)
             else:
@@ -229,6 +272,12 @@ def run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recycl
     generation. ``ProcessPoolExecutor(max_tasks_per_child=...)`` is not used:
     on CPython 3.11-3.13 it stops replacing retired workers and deadlocks
     (CPython gh-115634). A shard whose worker died is retried once.
+
+    The workers die with this process: each gets this process's pid and, on Linux,
+    ``PR_SET_PDEATHSIG`` (SIGKILL when it dies), and looks again before every
+    sample and every commit (:func:`_die_with_driver`), so a killed build leaves no
+    worker rendering and committing outside its lock. The multiprocessing resource
+    tracker exits by itself once the driver and the workers are gone.
     """
     ctx = mp.get_context("spawn")
     threads = render_threads(workers)
@@ -241,7 +290,8 @@ def run_pool(shards, recipe_map, renderer, out, tracker, *, workers: int, recycl
         pending_shards = pending_shards[per_generation:]
         broken: list[list[SampleTask]] = []
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                 initializer=_init_worker, initargs=(events, threads)) as pool:
+                                 initializer=_init_worker,
+                                 initargs=(events, threads, os.getpid())) as pool:
             futures = {pool.submit(render_shard, [t.to_dict() for t in s], recipe_map,
                                    renderer, str(out)): s for s in generation}
             try:
