@@ -231,7 +231,7 @@ class _Tracker:
 
 
 def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
-                 report, *, workers, scheduler, recycle) -> _Tracker:
+                 report, *, workers, scheduler, recycle, dask_timeout=None) -> _Tracker:
     """Render the missing samples with the chosen backend; the tracker holds the results."""
     with progress:
         tid = progress.add_task(f"dataset {recipe.name}", total=len(tasks),
@@ -242,7 +242,7 @@ def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, ou
             return tracker
         if scheduler is not None:
             report.dashboard = run_dask(shards, recipe_map, renderer, out, tracker,
-                                        scheduler=scheduler) or ""
+                                        scheduler=scheduler, timeout=dask_timeout) or ""
         elif workers <= 0:
             run_inline(shards, recipe_map, renderer, out, tracker)
         else:
@@ -255,6 +255,7 @@ def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, ou
 def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
           renderer: str = DEFAULT_RENDERER, shard_size: int = 8, recycle: int = 16,
           show_progress: bool = True, card: bool = True,
+          dask_timeout: float | None = None,
           on_plan: Callable[[list[SampleTask]], None] | None = None) -> BuildReport:
     """Render every missing sample of ``recipe`` into ``out``; write manifest and card.
 
@@ -276,6 +277,10 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
         Shards a local worker renders before it is replaced.
     show_progress : bool
         Draw the rich progress bar and the summary.
+    dask_timeout : float, optional
+        Seconds a Dask build waits for the scheduler to answer, for a first worker,
+        and with every worker gone, before it gives up (a line says it waits);
+        default ``$LANDSAFE_DASK_TIMEOUT`` or 60.
 
     Returns
     -------
@@ -315,7 +320,8 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
         progress = _progress(show_progress, len(tasks), report.skipped)
         try:
             tracker = _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
-                         report, workers=workers, scheduler=scheduler, recycle=recycle)
+                         report, workers=workers, scheduler=scheduler, recycle=recycle,
+                         dask_timeout=dask_timeout)
         except KeyboardInterrupt:
             # committed samples survive (atomic renames); the rerun verifies and skips them
             kept = len(list((out / "samples").glob(f"*/*/{SUMS}")))

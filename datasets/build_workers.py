@@ -47,6 +47,7 @@ import traceback
 from collections import Counter
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 
 from landsafe.datasets.plan import SampleTask
 from landsafe.datasets.recipe import recipe_from_mapping
@@ -60,7 +61,8 @@ from landsafe.datasets.writer import (
     sha256_bytes,
 )
 
-__all__ = ["render_shard", "render_threads", "run_inline", "run_pool", "run_dask"]
+__all__ = ["DASK_TIMEOUT_S", "dask_timeout", "render_shard", "render_threads", "run_inline",
+           "run_pool", "run_dask"]
 
 # -- worker side ----------------------------------------------------------------
 
@@ -354,35 +356,157 @@ def _dashboard(client) -> tuple[str | None, bool]:
     return link, bool(live)
 
 
-def run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler) -> str | None:
-    """Render ``shards`` on a Dask cluster and commit them here; return the dashboard link."""
-    from distributed import Client, as_completed
+#: Seconds a Dask build waits for the scheduler to answer, for a first worker, and with
+#: no worker left before it gives up (``--dask-timeout``; ``LANDSAFE_DASK_TIMEOUT``).
+DASK_TIMEOUT_S = 60.0
+DASK_TIMEOUT_ENV = "LANDSAFE_DASK_TIMEOUT"
+#: Seconds between two looks at the scheduler's worker list.
+_DASK_POLL_S = 0.25
 
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler, timeout=30)
+
+def dask_timeout(seconds: float | None = None) -> float:
+    """``seconds``, else ``$LANDSAFE_DASK_TIMEOUT``, else :data:`DASK_TIMEOUT_S`."""
+    if seconds is None:
+        text = os.environ.get(DASK_TIMEOUT_ENV, "").strip()
+        if not text:
+            return DASK_TIMEOUT_S
+        try:
+            seconds = float(text)
+        except ValueError:
+            seconds = float("nan")
+        where = f"{DASK_TIMEOUT_ENV}={text!r}"
+    else:
+        where = f"dask_timeout = {seconds!r}"
+    if not 0 < seconds <= 86400:  # False for NaN
+        raise BuildError(f"{where}: expected seconds in (0, 86400]")
+    return float(seconds)
+
+
+def _dask_address(scheduler) -> str:
+    return scheduler if isinstance(scheduler, str) else str(scheduler.scheduler.address)
+
+
+def _root_cause(exc: BaseException) -> str:
+    """The innermost OS error of ``exc``'s chain (``Connection refused``), else ``exc``."""
+    why = str(exc)
+    while exc is not None:
+        if isinstance(exc, OSError) and exc.strerror:
+            why = exc.strerror
+        exc = exc.__cause__ or exc.__context__
+    return why
+
+
+def _connect(scheduler: str, timeout: float):
+    """A Client of the scheduler at ``scheduler``; a BuildError naming it if none answers."""
+    from distributed import Client
+
     try:
+        return Client(scheduler, timeout=timeout)
+    except (OSError, TimeoutError) as exc:  # refused, unreachable, no answer in time
+        raise BuildError(f"--scheduler {scheduler}: no Dask scheduler answered there within "
+                         f"{timeout:g} s ({_root_cause(exc)}); check the address or pass a "
+                         "longer --dask-timeout") from None
+    except ValueError as exc:  # not an address distributed can parse
+        raise BuildError(f"--scheduler {scheduler!r}: not a Dask scheduler address ({exc}); "
+                         "expected tcp://HOST:PORT") from None
+
+
+def _running_workers(client) -> int:
+    """Workers the scheduler has now in the running state."""
+    workers = client.scheduler_info(n_workers=-1).get("workers", {})
+    return sum(1 for w in workers.values() if w.get("status", "running") == "running")
+
+
+def _wait_for_workers(client, address: str, timeout: float, say) -> int:
+    """Wait up to ``timeout`` s for a first worker (saying so); BuildError if none joins."""
+    n = _running_workers(client)
+    if n:
+        return n
+    say(f"waiting for Dask workers at {address} (0 joined; giving up after {timeout:g} s)")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        time.sleep(_DASK_POLL_S)
+        n = _running_workers(client)
+        if n:
+            return n
+    raise BuildError(f"--scheduler {address}: no Dask worker joined within {timeout:g} s; start "
+                     f"some (dask worker {address} --nthreads 1) or pass a longer --dask-timeout")
+
+
+def _failed(tasks, error: str) -> list[dict]:
+    return [{"sample": t.sample_id, "path": t.path, "ok": False, "seeds": t.seeds(),
+             "seconds": 0.0, "error": error} for t in tasks]
+
+
+def run_dask(shards, recipe_map, renderer, out, tracker, *, scheduler,
+             timeout: float | None = None) -> str | None:
+    """Render ``shards`` on a Dask cluster and commit them here; return the dashboard link.
+
+    Never waits forever: the scheduler must answer within ``timeout`` seconds and a
+    first worker join within ``timeout`` more (a line says it is waiting); if every
+    worker leaves mid-build and none joins within ``timeout``, the shards not rendered
+    are reported failed (the finished samples are kept; a rerun resumes). ``timeout``
+    None: :func:`dask_timeout` (``$LANDSAFE_DASK_TIMEOUT`` or 60 s).
+    """
+    from distributed import Client
+
+    timeout = dask_timeout(timeout)
+    address = _dask_address(scheduler)
+    client = scheduler if isinstance(scheduler, Client) else _connect(scheduler, timeout)
+    say = (lambda msg: None) if tracker.progress.disable else (
+        lambda msg: tracker.progress.console.print(msg, highlight=False, soft_wrap=True))
+    try:
+        _wait_for_workers(client, address, timeout, say)
         link, live = _dashboard(client)
-        if link and not tracker.progress.disable:
-            tracker.progress.console.print(
-                f"Dask dashboard: {link}" if live else
+        if link:
+            say(f"Dask dashboard: {link}" if live else
                 "Dask dashboard: none (the scheduler serves none; it needs bokeh where it "
-                "runs: pip install 'landsafe[cluster]')", highlight=False, soft_wrap=True)
+                "runs: pip install 'landsafe[cluster]')")
         plan = _dask_plan(client)
         futures = [client.submit(render_shard, [t.to_dict() for t in s], recipe_map, renderer,
                                  None, dask_plan=plan, pure=False, retries=1) for s in shards]
         by_key = {f.key: s for f, s in zip(futures, shards, strict=True)}
-        for fut in as_completed(futures):
-            try:
-                results = fut.result()
-            except Exception as exc:
-                results = [{"sample": t.sample_id, "path": t.path, "ok": False,
-                            "seeds": t.seeds(), "seconds": 0.0,
-                            "error": f"dask task failed: {type(exc).__name__}: {exc}"}
-                           for t in by_key[fut.key]]
-            for res in results:
-                if res["ok"]:
-                    commit_terrain_files(out, res["line"]["terrain"], res.pop("terrain_files"))
-                    commit_sample(out, res["path"], res.pop("files"))
-                tracker.add(res)
+        pending = list(futures)
+        alone_since = None  # when the scheduler was last seen with no worker
+        next_look = time.monotonic() + 1.0
+        while pending:
+            done = [f for f in pending if f.done()]
+            if not done:
+                time.sleep(0.05)
+                now = time.monotonic()
+                if now < next_look:
+                    continue
+                next_look = now + 1.0
+                if _running_workers(client):
+                    alone_since = None
+                    continue
+                alone_since = alone_since or now
+                if now - alone_since < timeout:
+                    continue
+                client.cancel(pending)
+                lost = [t for f in pending for t in by_key[f.key]]
+                if any(r["ok"] for r in tracker.results.values()):
+                    kept = len(list((Path(out) / "samples").glob(f"*/*/{SUMS}")))
+                    print(f"landsafe: every Dask worker left {address} and none joined within "
+                          f"{timeout:g} s: {len(lost)} sample(s) not rendered, {kept} kept in "
+                          f"{out}; rerun the same command to resume", file=sys.stderr, flush=True)
+                for res in _failed(lost, f"no Dask worker at {address} for {timeout:g} s "
+                                         "(every worker left)"):
+                    tracker.add(res)
+                break
+            for fut in done:
+                pending.remove(fut)
+                try:
+                    results = fut.result()
+                except Exception as exc:
+                    results = _failed(by_key[fut.key],
+                                      f"dask task failed: {type(exc).__name__}: {exc}")
+                for res in results:
+                    if res["ok"]:
+                        commit_terrain_files(out, res["line"]["terrain"],
+                                             res.pop("terrain_files"))
+                        commit_sample(out, res["path"], res.pop("files"))
+                    tracker.add(res)
         return link if live else None
     finally:
         if not isinstance(scheduler, Client):

@@ -25,6 +25,16 @@ def add_set_argument(p: argparse.ArgumentParser) -> None:
                    "--set splits.train=4; validated like the file, recorded in the card")
 
 
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 < v <= 86400:
+        raise argparse.ArgumentTypeError(f"{text}: expected seconds in (0, 86400]")
+    return v
+
+
 def _build(args) -> int:
     from landsafe.datasets.build import build
     from landsafe.datasets.extras import require
@@ -40,7 +50,8 @@ def _build(args) -> int:
     out = Path(args.out) if args.out else Path("build") / "datasets" / recipe.name
     report = build(recipe, out, workers=args.workers, scheduler=args.scheduler,
                    renderer=args.renderer or DEFAULT_RENDERER, shard_size=args.shard_size,
-                   recycle=args.recycle, show_progress=not args.quiet)
+                   recycle=args.recycle, show_progress=not args.quiet,
+                   dask_timeout=args.dask_timeout)
     if args.report:
         atomic_write_text(args.report, json.dumps(report.to_dict(), indent=2))
     return 1 if report.failed else 0
@@ -114,6 +125,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="local worker processes (0: render in this process; default 2)")
     b.add_argument("--scheduler", default=None,
                    help="tcp://HOST:PORT of a Dask scheduler: render there instead")
+    b.add_argument("--dask-timeout", type=_seconds, default=None, metavar="SECONDS",
+                   help="with --scheduler: give up when the scheduler does not answer, no "
+                   "worker joins, or every worker has left, for this long (default "
+                   "$LANDSAFE_DASK_TIMEOUT or 60)")
     b.add_argument("--seed", type=non_negative_int, default=None,
                    help="override the recipe's root seed")
     add_set_argument(b)
