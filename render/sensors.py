@@ -57,7 +57,32 @@ from landsafe.terrain.config import (
 )
 from landsafe.terrain.tables import SENSORS, TIER_FLOORS_M, TIER_SENSORS, tier_of_altitude
 
-__all__ = ["RadarSpec", "CameraSpec", "LidarSpec", "TierSpec", "SensorRig", "SENSORS"]
+__all__ = ["RadarSpec", "CameraSpec", "LidarSpec", "TierSpec", "SensorRig", "SENSORS",
+           "MITSUBA_PASS_LIMIT", "mitsuba_passes"]
+
+#: Most samples Mitsuba's JIT variants render in one pass (one wavefront): 2^32 - 1.
+MITSUBA_PASS_LIMIT = 0xFFFFFFFF
+
+
+def mitsuba_passes(pixels: int, spp: int) -> tuple[int, int]:
+    """(passes, samples per pixel and pass) Mitsuba renders ``pixels`` at ``spp`` in.
+
+    Mitsuba 3's ``SamplingIntegrator::render`` (JIT variants) splits a wavefront of
+    more than :data:`MITSUBA_PASS_LIMIT` samples into ``n = ceil(pixels * spp /
+    limit)`` passes of ``spp // n`` samples per pixel, and its sampler refuses a
+    ``sample_count`` that is not a multiple of that ("sample_count should be a
+    multiple of samples_per_wavefront"): ``spp % per_pass == 0`` is renderable.
+    """
+    total = int(pixels) * int(spp)
+    if total <= MITSUBA_PASS_LIMIT:
+        return 1, int(spp)
+    n = -(-total // MITSUBA_PASS_LIMIT)
+    return n, int(spp) // n
+
+
+def _renderable_spp(pixels: int, spp: int) -> bool:
+    _, per_pass = mitsuba_passes(pixels, spp)
+    return per_pass >= 1 and spp % per_pass == 0
 
 
 
@@ -207,6 +232,20 @@ class CameraSpec(_Sensor):
     smooth_shading: bool = True
 
     name = "camera"
+
+    def __post_init__(self):
+        super().__post_init__()
+        pixels = self.shape[0] * self.shape[1]
+        if not _renderable_spp(pixels, self.spp):
+            n, per_pass = mitsuba_passes(pixels, self.spp)
+            lo = next((s for s in range(self.spp - 1, 0, -1) if _renderable_spp(pixels, s)), None)
+            hi = next((s for s in range(self.spp + 1, 1025) if _renderable_spp(pixels, s)), None)
+            near = " or ".join(str(s) for s in (lo, hi) if s is not None)
+            raise ConfigError(
+                f"camera.spp = {self.spp!r}: a {self.shape[0]} x {self.shape[1]} image at "
+                f"{self.spp} spp is {pixels * self.spp:,} samples, which Mitsuba renders in "
+                f"{n} passes of {per_pass} spp (at most 2^32 samples a pass) and it needs spp "
+                f"to be a multiple of that; expected a renderable spp such as {near}")
 
 
 @dataclass(frozen=True)
