@@ -48,6 +48,7 @@ from landsafe.datasets.card import write_card
 from landsafe.datasets.plan import SampleTask, plan_samples, shard_tasks
 from landsafe.datasets.recipe import Recipe, load_recipe
 from landsafe.datasets.renderer import DEFAULT_RENDERER
+from landsafe.datasets.resources import check_build, plan_line
 from landsafe.datasets.writer import (
     MANIFEST,
     PARTIAL,
@@ -255,7 +256,7 @@ def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, ou
 def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
           renderer: str = DEFAULT_RENDERER, shard_size: int = 8, recycle: int = 16,
           show_progress: bool = True, card: bool = True,
-          dask_timeout: float | None = None,
+          dask_timeout: float | None = None, check_resources: bool = True,
           on_plan: Callable[[list[SampleTask]], None] | None = None) -> BuildReport:
     """Render every missing sample of ``recipe`` into ``out``; write manifest and card.
 
@@ -281,6 +282,12 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
         Seconds a Dask build waits for the scheduler to answer, for a first worker,
         and with every worker gone, before it gives up (a line says it waits);
         default ``$LANDSAFE_DASK_TIMEOUT`` or 60.
+    check_resources : bool
+        Before any work, estimate the memory and disk the build needs
+        (:mod:`landsafe.datasets.resources`) and refuse it beyond what the machine
+        has (False: ``--ignore-resources``). A plan of more than
+        :data:`~landsafe.datasets.resources.MAX_PLANNED_SAMPLES` samples is refused
+        either way.
 
     Returns
     -------
@@ -290,9 +297,15 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
     ------
     BuildError
         If every sample fails, or the folder holds another recipe's dataset.
+    ResourceError
+        If the build needs more memory or disk than the machine has, or plans too many
+        samples.
     """
     out = Path(out)
     t_start = time.perf_counter()
+    estimate = check_build(recipe, out, workers=workers, scheduler=scheduler,
+                           shard_size=shard_size, ignore=not check_resources,
+                           modelled=renderer == DEFAULT_RENDERER)
     recipe_map = recipe.to_mapping()
     tasks = plan_samples(recipe)
     if on_plan is not None:
@@ -318,6 +331,10 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
         else:
             report.backend = f"{min(workers, max(1, len(shards)))} local worker process(es)"
         progress = _progress(show_progress, len(tasks), report.skipped)
+        if show_progress and renderer == DEFAULT_RENDERER:
+            progress.console.print(plan_line(estimate, workers=workers, scheduler=scheduler,
+                                             shard_size=shard_size),
+                                   highlight=False, soft_wrap=True)
         try:
             tracker = _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
                          report, workers=workers, scheduler=scheduler, recycle=recycle,

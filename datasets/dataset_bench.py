@@ -37,6 +37,15 @@ backends start from cold render processes. The render thread setting is left
 as a build leaves it (each process its share of the cores), which is what the
 ratio checks. The cluster is stopped (its process groups terminated, then
 killed) also when a build fails.
+
+``resource_estimate``
+---------------------
+Renders each frame of :data:`RESOURCE_RECIPE` (the probe's tiny recipe: one
+frame per tier) in a fresh process (:func:`frame_peak`) and reports, per frame,
+the measured peak RSS (``ru_maxrss``) beside the estimate of
+:mod:`landsafe.datasets.resources`, twice: with the mesh vertex budget (what a
+build checks, an upper bound) and with the vertices the frame really meshed
+(the model's calibration), and the files' bytes beside the disk estimate.
 """
 
 from __future__ import annotations
@@ -57,8 +66,8 @@ from landsafe.datasets.build import build
 from landsafe.datasets.recipe import recipe_from_mapping
 from landsafe.datasets.renderer import DEFAULT_RENDERER
 
-__all__ = ["BENCHMARKS", "BENCH_RECIPE", "DASK_RECIPE", "dask_cluster", "dask_vs_local",
-           "throughput"]
+__all__ = ["BENCHMARKS", "BENCH_RECIPE", "DASK_RECIPE", "RESOURCE_RECIPE", "dask_cluster",
+           "dask_vs_local", "frame_peak", "resource_estimate", "throughput"]
 
 #: 4 terrains x 4 frames (tiers 1, 2, 3, 3), small images.
 BENCH_RECIPE = {
@@ -230,4 +239,70 @@ def dask_vs_local(*, recipe: dict | None = None, renderer: str = DEFAULT_RENDERE
     return out
 
 
-BENCHMARKS = {"build_throughput": throughput, "dask_vs_local": dask_vs_local}
+#: The probe's tiny recipe (64^2 camera, 32^2 lidar, a cheap radar), one terrain: a frame
+#: per tier.
+RESOURCE_RECIPE = {
+    "name": "resources", "seed": 7, "splits": {"train": 1, "val": 0, "test": 0},
+    "terrain": {"spec": {"extent_m": 3000.0, "rocks": {"field_size_m": 100.0}}},
+    "descent": {"per_terrain": 1, "altitudes_m": [9000.0, 2500.0, 400.0]},
+    "rig": {"camera": {"shape": [64, 64], "spp": 1}, "lidar": {"shape": [32, 32]},
+            "radar": {"subrays": 8, "n_bins": 64}},
+    "grid": {"cells": 16},
+}
+
+_FRAME_PEAK = r"""
+import json, resource, sys
+from landsafe.datasets.plan import plan_samples
+from landsafe.datasets.recipe import recipe_from_mapping
+from landsafe.datasets.renderer import MitsubaRenderer
+from landsafe.datasets.writer import encode_sample
+recipe = recipe_from_mapping(json.loads(sys.argv[1]))
+task = plan_samples(recipe)[int(sys.argv[2])]
+data = MitsubaRenderer(recipe).render(task)
+files = encode_sample(data)
+print(json.dumps({
+    "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    "vertices": data.meta["truth"]["render"]["vertices"], "active": data.meta["active"],
+    "layer_bytes": sum(a.nbytes for c in data.layers.values() for a in c.values()),
+    "disk": sum(len(b) for b in files.values())}))
+"""
+
+
+def frame_peak(recipe: dict, index: int, *, timeout: float = 600.0) -> dict:
+    """Render sample ``index`` of ``recipe`` in a fresh process: its peak RSS (bytes), mesh
+    vertices, active sensors, in-memory layer bytes and file bytes."""
+    res = subprocess.run([sys.executable, "-c", _FRAME_PEAK, json.dumps(recipe), str(index)],
+                         capture_output=True, text=True, timeout=timeout, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def resource_estimate(*, recipe: dict | None = None) -> dict:
+    """Measured peak memory and file bytes of each frame of ``recipe`` against the estimate."""
+    from landsafe.datasets.plan import plan_samples
+    from landsafe.datasets.recipe import sensor_rig
+    from landsafe.datasets.resources import estimate_recipe, frame_estimate
+
+    mapping = recipe or RESOURCE_RECIPE
+    r = recipe_from_mapping(mapping)
+    est = estimate_recipe(r)
+    out: dict = {"frames": []}
+    for i, task in enumerate(plan_samples(r)):
+        got = frame_peak(mapping, i)
+        budget = next(f for f in est.frames if set(f.active) == set(got["active"]))
+        meshed = frame_estimate(sensor_rig(r), budget.active, cells=r.grid.cells,
+                                vertex_budget=got["vertices"], rocks=est.rocks,
+                                z_depth=r.output.z_depth)
+        out["frames"].append({
+            "sample": task.sample_id, "tier": task.tier, "vertices": got["vertices"],
+            "peak_rss_mib": got["peak_rss"] / 2**20,
+            "estimate_mib": budget.memory / 2**20,
+            "estimate_at_vertices_mib": meshed.memory / 2**20,
+            "ratio": budget.memory / got["peak_rss"],
+            "ratio_at_vertices": meshed.memory / got["peak_rss"],
+            "disk": got["disk"], "disk_estimate": budget.disk,
+            "disk_ratio": got["disk"] / budget.disk})
+    return out
+
+
+BENCHMARKS = {"build_throughput": throughput, "dask_vs_local": dask_vs_local,
+              "resource_estimate": resource_estimate}

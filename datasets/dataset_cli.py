@@ -13,7 +13,7 @@ from pathlib import Path
 
 from landsafe.terrain.argtypes import non_negative_int, positive_int
 
-__all__ = ["register", "add_set_argument"]
+__all__ = ["register", "add_set_argument", "add_ignore_resources"]
 
 
 def add_set_argument(p: argparse.ArgumentParser) -> None:
@@ -23,6 +23,13 @@ def add_set_argument(p: argparse.ArgumentParser) -> None:
                    help="override a recipe key (repeatable): a dotted key into the recipe's "
                    "tables and a TOML value, e.g. --set rig.camera.shape=[256,256] "
                    "--set splits.train=4; validated like the file, recorded in the card")
+
+
+def add_ignore_resources(p: argparse.ArgumentParser) -> None:
+    """``--ignore-resources``: skip the memory and disk estimate checked before any work."""
+    p.add_argument("--ignore-resources", action="store_true",
+                   help="start even if the estimated memory or disk exceeds what this machine "
+                   "has (the estimate is checked before any work)")
 
 
 def _seconds(text: str) -> float:
@@ -51,7 +58,8 @@ def _build(args) -> int:
     report = build(recipe, out, workers=args.workers, scheduler=args.scheduler,
                    renderer=args.renderer or DEFAULT_RENDERER, shard_size=args.shard_size,
                    recycle=args.recycle, show_progress=not args.quiet,
-                   dask_timeout=args.dask_timeout)
+                   dask_timeout=args.dask_timeout,
+                   check_resources=not args.ignore_resources)
     if args.report:
         atomic_write_text(args.report, json.dumps(report.to_dict(), indent=2))
     return 1 if report.failed else 0
@@ -93,6 +101,7 @@ def _export(args) -> int:
 
 def _info(args) -> int:
     from landsafe.datasets.reader import open_dataset
+    from landsafe.datasets.resources import estimate_recipe
 
     ds = open_dataset(args.dir)
     counts = ds.counts()
@@ -103,6 +112,7 @@ def _info(args) -> int:
         "recipe": ds.recipe.name,
         "recipe_hash": ds.recipe.hash,
         "seed": ds.recipe.seed,
+        "estimate": estimate_recipe(ds.recipe).to_dict(),
     }
     print(json.dumps(info, indent=2))
     return 0
@@ -138,6 +148,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--renderer", default=None,
                    help="module:Class of the per-sample renderer (default: Mitsuba)")
     b.add_argument("--report", default=None, help="write the build summary as JSON here")
+    add_ignore_resources(b)
     b.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     b.set_defaults(func=_build, needs_extra="render")
 

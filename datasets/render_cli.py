@@ -60,6 +60,19 @@ def _rig(args):
     return rig
 
 
+def _check_resources(args, rig, cells: int, out: Path) -> None:
+    """Refuse a frame whose render needs more memory or disk than the machine has."""
+    from landsafe.datasets.resources import frame_estimate
+    from landsafe.terrain.resources import Need, check
+
+    est = frame_estimate(rig, rig.active(args.altitude), cells=cells,
+                         vertex_budget=args.vertex_budget, z_depth=args.z_depth)
+    what = (f"--camera-size {args.camera_size}" if args.camera_size and est.largest.startswith(
+        "camera.") else f"render frame ({est.largest})")
+    check(Need(what=what, memory=est.memory, disk=est.disk + (1 << 20), out=out.parent,
+               unit="for the frame"), ignore=args.ignore_resources)
+
+
 def _cmd_frame(args) -> int:
     import numpy as np
     from rich.console import Console
@@ -86,6 +99,7 @@ def _cmd_frame(args) -> int:
     rig = _rig(args)
     out = Path(args.out)
     check_sample_target(out)  # before the work, not after it
+    _check_resources(args, rig, cells, out)
     with console.status("building terrain"):
         terrain = _terrain(args)
         tx, ty = args.target
@@ -151,4 +165,7 @@ def register(sub) -> None:
                    help=f"safety-grid cells per side (default {GridRecipe().cells})")
     f.add_argument("--vertex-budget", type=positive_int, default=DEFAULT_VERTEX_BUDGET,
                    help=f"mesh vertex budget (default {DEFAULT_VERTEX_BUDGET})")
+    f.add_argument("--ignore-resources", action="store_true",
+                   help="start even if the estimated memory or disk of the frame exceeds what "
+                   "this machine has")
     f.set_defaults(func=_cmd_frame, needs_extra="render")

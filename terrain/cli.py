@@ -121,6 +121,9 @@ def _common(p: argparse.ArgumentParser, *, size: float, resolution: int) -> None
                    help=f"window side in metres (default {size:g}; a DEM: its extent)")
     p.add_argument("--resolution", type=_positive_int, default=None,
                    help=f"samples per side (default {resolution}; a DEM: its own nodes)")
+    p.add_argument("--ignore-resources", action="store_true",
+                   help="start even if the estimated memory or disk of the window exceeds "
+                   "what this machine has")
     p.set_defaults(default_size=size, default_resolution=resolution)
 
 
@@ -150,6 +153,20 @@ def _terrain(args):
     return terrain_from_args(args)
 
 
+def _check_window(args, w: dict, kind: str, out: str) -> None:
+    """Refuse a window whose sampling needs more memory or disk than the machine has."""
+    from landsafe.terrain.resources import Need, check, window_estimate
+
+    nx, ny = w["nx"], w["ny"]
+    if kind == "png":  # a preview is drawn on at most _PREVIEW_MAX samples per side
+        nx = ny = min(max(nx, ny), _PREVIEW_MAX)
+    memory, disk = window_estimate(nx, ny, kind)
+    what = (f"--resolution {args.resolution}" if args.resolution else
+            f"the window of {w['nx']} x {w['ny']} nodes")
+    check(Need(what=f"{what}: a {nx} x {ny} grid", memory=memory, disk=disk, out=out,
+               unit="for the grid"), ignore=args.ignore_resources)
+
+
 def _with_status(msg: str):
     from rich.console import Console
 
@@ -166,6 +183,7 @@ def _cmd_preview(args) -> int:
     with _with_status("building terrain") as status:
         terrain = _terrain(args)
         w = _window(args, terrain)
+        _check_window(args, w, "png", args.out)
         size = min((w["nx"] - 1) * w["dx"], (w["ny"] - 1) * w["dy"])
         centre = (w["x0"] + 0.5 * (w["nx"] - 1) * w["dx"], w["y0"] + 0.5 * (w["ny"] - 1) * w["dy"])
         write_preview(terrain, args.out, center=centre, size_m=size,
@@ -187,6 +205,7 @@ def _cmd_export(args) -> int:
     with _with_status("building terrain") as status:
         terrain = _terrain(args)
         w = _window(args, terrain)
+        _check_window(args, w, "tif" if suffix == "tiff" else suffix, out)
         status.update(f"sampling {w['nx']} x {w['ny']}")
         if suffix in ("ply", "obj"):
             if w["dx"] != w["dy"]:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from landsafe.datasets.dataset_cli import add_set_argument
+from landsafe.datasets.dataset_cli import add_ignore_resources, add_set_argument
 from landsafe.fusion.names import FEATURE_SETS, FORMS, SCORES
 from landsafe.terrain.argtypes import non_negative_int, positive_int
 
@@ -96,7 +96,8 @@ def _cmd_land(args) -> int:
                landings=args.landings, split=args.split, policy=policy,
                closed_loop_descents=args.closed_loop, closed_loop_scores=args.closed_loop_engine,
                workers=args.workers, seed=args.seed, figures=not args.no_figures,
-               progress=not args.quiet, overrides=args.overrides)
+               progress=not args.quiet, overrides=args.overrides,
+               check_resources=not args.ignore_resources)
     for line in summary_lines(res["summary"]):
         print(line)
     print(f"wrote {res['written']['json']}")
@@ -217,4 +218,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the draws")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_ignore_resources(p)
     p.set_defaults(func=_cmd_land, needs_extra="fusion")

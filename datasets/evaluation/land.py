@@ -31,13 +31,15 @@ def land(source, out_dir, *, model=None, scores: Sequence[str] | None = None,
          landings: int = 1000, split: str = "test", policy: LandingPolicy | None = None,
          closed_loop_descents: int = 0, closed_loop_scores: Sequence[str] = ("veto",),
          workers: int = 2, seed: int = 0, figures: bool = True,
-         progress: bool = True, overrides: Sequence[str] = ()) -> dict:
+         progress: bool = True, overrides: Sequence[str] = (),
+         check_resources: bool = True) -> dict:
     """``landsafe land``: Monte Carlo landings (and closed-loop checks) on a dataset.
 
     ``source`` is a dataset folder, or a recipe (shipped name or TOML path): the
     dataset is then built into ``OUT/dataset`` (resumable), with the recipe's
     ``overrides`` (``--set KEY=VALUE``) applied, and, without ``model``, the model
-    trained into ``OUT/model.json``.
+    trained into ``OUT/model.json``. ``check_resources=False`` (``--ignore-resources``)
+    builds even beyond the estimated memory and disk (:func:`~landsafe.datasets.build.build`).
     """
     out_dir = Path(out_dir)
     guiding = tuple(scores or LANDING_SCORES)
@@ -56,7 +58,8 @@ def land(source, out_dir, *, model=None, scores: Sequence[str] | None = None,
 
         recipe = load_recipe(str(source), overrides=overrides)
         dataset = out_dir / "dataset"
-        report = build(recipe, dataset, workers=workers, show_progress=progress)
+        report = build(recipe, dataset, workers=workers, show_progress=progress,
+                       check_resources=check_resources)
         if report.failed:
             raise ConfigError(f"{dataset}: {report.failed} samples failed to render; see the "
                               "build output")
