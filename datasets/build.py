@@ -63,6 +63,7 @@ from landsafe.datasets.card import write_card
 from landsafe.datasets.plan import SampleTask, plan_samples, shard_tasks
 from landsafe.datasets.recipe import Recipe, load_recipe
 from landsafe.datasets.renderer import DEFAULT_RENDERER
+from landsafe.datasets.resources import check_build, plan_line
 from landsafe.datasets.writer import (
     MANIFEST,
     PARTIAL,
@@ -304,7 +305,7 @@ class _Tracker:
 
 
 def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
-                 report, *, workers, scheduler, recycle) -> _Tracker:
+                 report, *, workers, scheduler, recycle, dask_timeout=None) -> _Tracker:
     """Render the missing samples with the chosen backend; the tracker holds the results."""
     with progress:
         tid = progress.add_task(f"dataset {recipe.name}", total=len(tasks),
@@ -315,7 +316,7 @@ def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, ou
             return tracker
         if scheduler is not None:
             report.dashboard = run_dask(shards, recipe_map, renderer, out, tracker,
-                                        scheduler=scheduler) or ""
+                                        scheduler=scheduler, timeout=dask_timeout) or ""
         elif workers <= 0:
             run_inline(shards, recipe_map, renderer, out, tracker)
         else:
@@ -328,6 +329,7 @@ def _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, ou
 def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
           renderer: str = DEFAULT_RENDERER, shard_size: int = 8, recycle: int = 16,
           show_progress: bool = True, card: bool = True,
+          dask_timeout: float | None = None, check_resources: bool = True,
           on_plan: Callable[[list[SampleTask]], None] | None = None) -> BuildReport:
     """Render every missing sample of ``recipe`` into ``out``; write manifest and card.
 
@@ -349,6 +351,16 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
         Shards a local worker renders before it is replaced.
     show_progress : bool
         Draw the rich progress bar and the summary.
+    dask_timeout : float, optional
+        Seconds a Dask build waits for the scheduler to answer, for a first worker,
+        and with every worker gone, before it gives up (a line says it waits);
+        default ``$LANDSAFE_DASK_TIMEOUT`` or 60.
+    check_resources : bool
+        Before any work, estimate the memory and disk the build needs
+        (:mod:`landsafe.datasets.resources`) and refuse it beyond what the machine
+        has (False: ``--ignore-resources``). A plan of more than
+        :data:`~landsafe.datasets.resources.MAX_PLANNED_SAMPLES` samples is refused
+        either way.
 
     Returns
     -------
@@ -358,9 +370,15 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
     ------
     BuildError
         If every sample fails, or the folder holds another recipe's dataset.
+    ResourceError
+        If the build needs more memory or disk than the machine has, or plans too many
+        samples.
     """
     out = Path(out)
     t_start = time.perf_counter()
+    estimate = check_build(recipe, out, workers=workers, scheduler=scheduler,
+                           shard_size=shard_size, ignore=not check_resources,
+                           modelled=renderer == DEFAULT_RENDERER)
     recipe_map = recipe.to_mapping()
     tasks = plan_samples(recipe)
     if on_plan is not None:
@@ -388,9 +406,14 @@ def build(recipe: Recipe, out: str | Path, *, workers: int = 2, scheduler=None,
         else:
             report.backend = f"{min(workers, max(1, len(shards)))} local worker process(es)"
         progress = _progress(show_progress, len(tasks), report.skipped)
+        if show_progress and renderer == DEFAULT_RENDERER:
+            progress.console.print(plan_line(estimate, workers=workers, scheduler=scheduler,
+                                             shard_size=shard_size),
+                                   highlight=False, soft_wrap=True)
         try:
             tracker = _render_todo(progress, recipe, tasks, todo, shards, recipe_map, renderer, out,
-                         report, workers=workers, scheduler=scheduler, recycle=recycle)
+                         report, workers=workers, scheduler=scheduler, recycle=recycle,
+                         dask_timeout=dask_timeout)
         except KeyboardInterrupt:
             # committed samples survive (atomic renames); the rerun verifies and skips them
             kept = len(list((out / "samples").glob(f"*/*/{SUMS}")))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from landsafe.terrain.argtypes import non_negative_int, positive_int
 
-__all__ = ["register", "add_set_argument"]
+__all__ = ["register", "add_set_argument", "add_ignore_resources"]
 
 
 def add_set_argument(p: argparse.ArgumentParser) -> None:
@@ -23,6 +23,23 @@ def add_set_argument(p: argparse.ArgumentParser) -> None:
                    help="override a recipe key (repeatable): a dotted key into the recipe's "
                    "tables and a TOML value, e.g. --set rig.camera.shape=[256,256] "
                    "--set splits.train=4; validated like the file, recorded in the card")
+
+
+def add_ignore_resources(p: argparse.ArgumentParser) -> None:
+    """``--ignore-resources``: skip the memory and disk estimate checked before any work."""
+    p.add_argument("--ignore-resources", action="store_true",
+                   help="start even if the estimated memory or disk exceeds what this machine "
+                   "has (the estimate is checked before any work)")
+
+
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 < v <= 86400:
+        raise argparse.ArgumentTypeError(f"{text}: expected seconds in (0, 86400]")
+    return v
 
 
 def _build(args) -> int:
@@ -40,7 +57,9 @@ def _build(args) -> int:
     out = Path(args.out) if args.out else _default_out(recipe)
     report = build(recipe, out, workers=args.workers, scheduler=args.scheduler,
                    renderer=args.renderer or DEFAULT_RENDERER, shard_size=args.shard_size,
-                   recycle=args.recycle, show_progress=not args.quiet)
+                   recycle=args.recycle, show_progress=not args.quiet,
+                   dask_timeout=args.dask_timeout,
+                   check_resources=not args.ignore_resources)
     if args.report:
         atomic_write_text(args.report, json.dumps(report.to_dict(), indent=2))
     return 1 if report.failed else 0
@@ -98,6 +117,7 @@ def _export(args) -> int:
 
 def _info(args) -> int:
     from landsafe.datasets.reader import open_dataset
+    from landsafe.datasets.resources import estimate_recipe
 
     ds = open_dataset(args.dir)
     counts = ds.counts()
@@ -108,6 +128,7 @@ def _info(args) -> int:
         "recipe": ds.recipe.name,
         "recipe_hash": ds.recipe.hash,
         "seed": ds.recipe.seed,
+        "estimate": estimate_recipe(ds.recipe).to_dict(),
     }
     print(json.dumps(info, indent=2))
     return 0
@@ -130,6 +151,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="local worker processes (0: render in this process; default 2)")
     b.add_argument("--scheduler", default=None,
                    help="tcp://HOST:PORT of a Dask scheduler: render there instead")
+    b.add_argument("--dask-timeout", type=_seconds, default=None, metavar="SECONDS",
+                   help="with --scheduler: give up when the scheduler does not answer, no "
+                   "worker joins, or every worker has left, for this long (default "
+                   "$LANDSAFE_DASK_TIMEOUT or 60)")
     b.add_argument("--seed", type=non_negative_int, default=None,
                    help="override the recipe's root seed")
     add_set_argument(b)
@@ -139,6 +164,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--renderer", default=None,
                    help="module:Class of the per-sample renderer (default: Mitsuba)")
     b.add_argument("--report", default=None, help="write the build summary as JSON here")
+    add_ignore_resources(b)
     b.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     b.set_defaults(func=_build, needs_extra="render")
 
