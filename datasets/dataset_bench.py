@@ -262,6 +262,20 @@ RESOURCE_RECIPE = {
 _FRAME_PEAK = r"""
 import json, resource, sys
 from landsafe.datasets.plan import plan_samples
+
+
+def peak_rss():
+    # VmHWM: this process's own peak. ru_maxrss is not: Linux keeps it across exec, so a
+    # child started by vfork/exec from a large parent (a test process) reports the parent's.
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
 from landsafe.datasets.recipe import recipe_from_mapping
 from landsafe.datasets.renderer import MitsubaRenderer
 from landsafe.datasets.writer import encode_sample
@@ -270,7 +284,7 @@ task = plan_samples(recipe)[int(sys.argv[2])]
 data = MitsubaRenderer(recipe).render(task)
 files = encode_sample(data)
 print(json.dumps({
-    "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    "peak_rss": peak_rss(),
     "vertices": data.meta["truth"]["render"]["vertices"], "active": data.meta["active"],
     "layer_bytes": sum(a.nbytes for c in data.layers.values() for a in c.values()),
     "disk": sum(len(b) for b in files.values())}))
